@@ -1,19 +1,18 @@
 """The one shared set of one-step problems every backend is tested on.
 
-Every file of the shared Siconos data (``lcp/`` and ``relay/``) with what their
+Every file of the Siconos test data (``lcp/`` and ``relay/``) with what their
 READMEs state about it, plus a few synthetic cases for what the files do not
 cover (mixed infinite bounds, a free component, degenerate ties, several
 solutions of a non-monotone box VI). Known failures are data:
 ``KNOWN_FAILURES[(backend, case)] = reason``, each reason measured.
 
-The data directory is ``../shared/data`` beside the repository (the layout of
-/work and of CI), or the directory named by ``NONSMOOTH_SHARED_DATA``.
+The data ships with the tests, in ``tests/data/siconos/`` (origin and licence
+in its README).
 """
 
 from __future__ import annotations
 
 import itertools
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -25,14 +24,8 @@ from nonsmooth.siconos_data import read_lcp, read_relay
 
 
 def data_dir() -> Path:
-    """The shared data directory (``NONSMOOTH_SHARED_DATA`` overrides the default)."""
-    path = Path(os.environ.get("NONSMOOTH_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
-    if not (path / "lcp").is_dir() or not (path / "relay").is_dir():
-        raise FileNotFoundError(
-            f"shared test data not found at {path} (expected lcp/ and relay/ there); "
-            "clone the shared data beside the repository or set NONSMOOTH_SHARED_DATA"
-        )
-    return path
+    """The Siconos test data directory, ``tests/data/siconos`` (holding ``lcp/`` and ``relay/``)."""
+    return Path(__file__).resolve().parent / "data" / "siconos"
 
 
 @dataclass(frozen=True, eq=False)
