@@ -3,7 +3,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install test demo docs bench clean
+.PHONY: install test test-fast demo docs bench clean
 
 install: $(STAMP)
 
@@ -15,6 +15,10 @@ $(STAMP): pyproject.toml
 
 test: install
 	$(BIN)/python -m pytest -q
+
+# The quick loop while editing: no slow convergence studies, no Sphinx build (markers in pyproject.toml).
+test-fast: install
+	$(BIN)/python -m pytest -q -m "not slow and not docs"
 
 demo: install
 	$(BIN)/nonsmooth demo --out out

@@ -1,5 +1,8 @@
-"""The documentation cannot rot: it builds with warnings as errors, lists every module,
-has a figure for every registered problem, and the docstring examples run."""
+"""The documentation cannot rot.
+
+It builds with warnings as errors, lists every module, has a figure for every registered
+problem, and the docstring examples run.
+"""
 
 import doctest
 import importlib
@@ -19,6 +22,17 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DOCS = os.path.join(ROOT, "docs")
 
 
+def needs_source(*paths: str):
+    """Skip unless ``paths`` (relative to the repository root) exist: run from a clone, not an installed package."""
+    missing = [p for p in paths if not os.path.exists(os.path.join(ROOT, p))]
+    return pytest.mark.skipif(bool(missing), reason=f"needs the source tree: {', '.join(missing)} not found beside "
+                                                    f"tests/ in {ROOT} (run the tests from a clone of the repository)")
+
+
+needs_readme = needs_source("README.md")
+needs_docs = needs_source("docs/conf.py")
+
+
 def public_modules() -> list[str]:
     names = [m.name for m in pkgutil.walk_packages(nonsmooth.__path__, "nonsmooth.")
              if not any(part.startswith("_") for part in m.name.split("."))]
@@ -26,11 +40,13 @@ def public_modules() -> list[str]:
     return sorted(set(names))
 
 
+@needs_readme
 def test_readme_keeps_the_two_fresh_clone_commands():
     readme = open(os.path.join(ROOT, "README.md"), encoding="utf-8").read()
     assert re.search(r"^\s+make demo\b", readme, re.M) and re.search(r"^\s+make test\b", readme, re.M)
 
 
+@needs_docs
 def test_api_reference_lists_every_public_module():
     api = open(os.path.join(DOCS, "api.md"), encoding="utf-8").read()
     listed = set(re.findall(r"^\s+(nonsmooth(?:\.\w+)+)\s*$", api, re.M))
@@ -41,6 +57,7 @@ def test_api_reference_lists_every_public_module():
     assert not stale, f"docs/api.md lists modules that do not exist: {stale}"
 
 
+@needs_docs
 def test_every_registered_problem_and_paper_figure_has_its_png():
     names = [f"problem_{n}" for n in list_problems()] + list(PAPER_FIGURES)
     missing = [n for n in names if not os.path.exists(os.path.join(DOCS, "figures", f"{n}.png"))]
@@ -58,6 +75,8 @@ def test_docstring_examples_run(module_name):
     assert result.failed == 0, f"{result.failed} of {result.attempted} doctest examples failed in {module_name}"
 
 
+@pytest.mark.docs
+@needs_docs
 def test_sphinx_build_has_no_warnings(tmp_path):
     """``make docs`` in a temporary output directory: ``sphinx -W`` fails on any warning."""
     proc = subprocess.run(
@@ -73,7 +92,8 @@ def test_sphinx_build_has_no_warnings(tmp_path):
     assert "closed_form" in backends and "installed here" in backends
 
 
-@pytest.mark.parametrize("page", ["README.md", "docs/getting_started.md", "docs/systems.md"])
+@pytest.mark.parametrize("page", [pytest.param(page, marks=needs_source(page))
+                                  for page in ["README.md", "docs/getting_started.md", "docs/systems.md"]])
 def test_code_examples_in_pages_run(page, tmp_path, monkeypatch):
     """Every ```python block of the page, in order, in one namespace (in a scratch directory)."""
     import matplotlib
