@@ -3,14 +3,15 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install test test-fast demo docs bench clean
+.PHONY: install test test-fast lint demo docs bench clean
 
 install: $(STAMP)
 
+# Everything: the package editable with every extra, and the dev tools (ruff for `make lint`).
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[all]"
+	$(BIN)/python -m pip install --quiet -e ".[all,dev]"
 	touch $(STAMP)
 
 test: install
@@ -19,6 +20,10 @@ test: install
 # The quick loop while editing: no slow convergence studies, no Sphinx build (markers in pyproject.toml).
 test-fast: install
 	$(BIN)/python -m pytest -q -m "not slow and not docs"
+
+# ruff with the configuration in pyproject.toml ([tool.ruff]).
+lint: install
+	$(BIN)/ruff check .
 
 demo: install
 	$(BIN)/nonsmooth demo --out out

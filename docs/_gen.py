@@ -121,7 +121,8 @@ def figures_page(docs_dir: str) -> str:
     for name, (caption, _func) in PAPER_FIGURES.items():
         path = os.path.join(docs_dir, "figures", f"{name}.png")
         if not os.path.exists(path):
-            raise RuntimeError(f"docs/figures/{name}.png is missing; make it with: nonsmooth figures docs/figures --only {name}")
+            raise RuntimeError(f"docs/figures/{name}.png is missing; make it with: "
+                               f"nonsmooth figures docs/figures --only {name}")
         out.append(f"### {caption}\n\n```{{figure}} figures/{name}.png\n:width: 95%\n\n"
                    f"`nonsmooth figures OUTDIR --only {name}`\n```\n")
     return "\n".join(out)

@@ -21,6 +21,7 @@ ROOT = os.path.dirname(HERE)
 sys.path.insert(0, HERE)
 
 import nonsmooth  # noqa: E402
+
 from _gen import generate_all  # noqa: E402
 
 project = "nonsmooth"

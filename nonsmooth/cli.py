@@ -227,7 +227,8 @@ def cmd_show(args) -> int:
 
 def _method_options(args, t_span) -> dict[str, Any]:
     """Options of ``simulate`` from the command line; an option that does not apply is an error."""
-    given = {k: getattr(args, k) for k in ("h", "theta", "backend", "rtol", "atol", "eps") if getattr(args, k) is not None}
+    given = {k: getattr(args, k) for k in ("h", "theta", "backend", "rtol", "atol", "eps")
+             if getattr(args, k) is not None}
     applies = {"timestepping": {"h", "theta", "backend"}, "event": {"rtol", "atol"},
                "regularized": {"eps", "rtol", "atol"}}[args.method]
     wrong = sorted(set(given) - applies)
@@ -503,9 +504,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", help="one-step backend for timestepping (default: auto; see 'nonsmooth backends')")
     p.add_argument("--h", type=float, help=f"time step for timestepping (default: span / {DEFAULT_STEPS})")
     p.add_argument("--theta", type=float, help="θ of the θ-method, in (0, 1] (default: 1, implicit Euler)")
-    p.add_argument("--rtol", type=float, help=f"relative tolerance, event/regularized (default {CLI_DEFAULTS['rtol']:g})")
-    p.add_argument("--atol", type=float, help=f"absolute tolerance, event/regularized (default {CLI_DEFAULTS['atol']:g})")
-    p.add_argument("--eps", type=float, help=f"regularization ε for --method regularized (default {CLI_DEFAULTS['eps']:g})")
+    p.add_argument("--rtol", type=float,
+                   help=f"relative tolerance, event/regularized (default {CLI_DEFAULTS['rtol']:g})")
+    p.add_argument("--atol", type=float,
+                   help=f"absolute tolerance, event/regularized (default {CLI_DEFAULTS['atol']:g})")
+    p.add_argument("--eps", type=float,
+                   help=f"regularization ε for --method regularized (default {CLI_DEFAULTS['eps']:g})")
     p.add_argument("--out", metavar="FILE", help="write the trajectory to FILE.npz or FILE.csv")
     p.add_argument("--plot", metavar="FILE", help="write an overview figure (FILE.png, .pdf, .svg)")
     p.set_defaults(func=cmd_simulate)

@@ -230,7 +230,7 @@ def drill_load_jump(quick: bool = False):
     for ax, p in zip(axes, (base, stuck)):
         span = _span(p, quick, quick_fraction=0.5)
         res = _drill_case(p, span, quick)
-        g1, tau, c = float(p.params["gamma1"]), float(p.params["tau"]), float(p.params["c"])
+        g1, tau = float(p.params["gamma1"]), float(p.params["tau"])
         plot.time_series(res, ax=ax, labels=["s", "y", "x"],
                          title=f"γ1 = {g1:g} {'<' if g1 < a / 2 else '>'} a/2 = {a / 2:g}")
         ax.axvline(tau, color="k", lw=0.8, ls="--")
@@ -287,20 +287,22 @@ def stiction_concepts(quick: bool = False):
     h = _h(span, quick, 2_000)
     runs = {
         "GLY (time-stepping, Stiction law)": simulate(p.system, p.x0, span, h=h),
-        "Filippov (time-stepping, law.filippov())": simulate(p.system.with_law(p.system.law.filippov()), p.x0, span, h=h),
+        "Filippov (time-stepping, law.filippov())": simulate(p.system.with_law(p.system.law.filippov()), p.x0, span,
+                                                             h=h),
         "AP ε = 1e-3": simulate(p.system, p.x0, span, method="regularized", eps=1e-3, rtol=1e-6, atol=1e-9,
                                 t_eval=np.linspace(*span, 2000)),
     }
     plt = plot._pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11.0, 3.8))
     plot.concepts(runs, components=0, ax=axes[0], title="x1(t)")
-    plot.multiplier(runs["GLY (time-stepping, Stiction law)"], p.system, ax=axes[1], title="GLY multiplier and its sets")
+    plot.multiplier(runs["GLY (time-stepping, Stiction law)"], p.system, ax=axes[1],
+                    title="GLY multiplier and its sets")
     fig.tight_layout()
     return fig
 
 
 def drill_outcome(problem, result) -> str:
-    """Sweep outcome for the drill: does the run end at the analytic ``γ1`` equilibrium?
+    """Sweep outcome for the drill: whether the run ends at the analytic ``γ1`` equilibrium.
 
     ``"theorem + numerics"`` (it converges and the theorem's conditions hold), ``"numerics
     only"`` (it converges although the conditions fail), ``"stuck"`` (ends sliding on
@@ -356,7 +358,8 @@ PAPER_FIGURES: dict[str, tuple[str, Callable]] = {
     "watt_filippov": ("Watt governor as a differential inclusion", watt_filippov),
     "drill_load_jump": ("Drill: sudden load change", drill_load_jump),
     "drill_safe_load": ("Drill: safe load region, by the theorem and numerically", drill_safe_load),
-    "chua_hidden_attractor": ("Chua's hidden attractor: time-stepping against Aizerman–Pyatnitskiy", chua_hidden_attractor),
+    "chua_hidden_attractor": ("Chua's hidden attractor: time-stepping against Aizerman–Pyatnitskiy",
+                              chua_hidden_attractor),
     "stiction_concepts": ("Stiction: GLY against Filippov and Aizerman–Pyatnitskiy", stiction_concepts),
 }
 
@@ -482,7 +485,8 @@ def demo(out, *, quick: bool = False, progress: Callable[[str], None] | None = N
         log(f"== {name}: {p.description}")
         log(res.summary())
         written.append(write_result(res, os.path.join(out, f"{name}.npz")))
-        written.append(plot.save(plot.overview(res, p, title=f"{name} ({res.backend})"), os.path.join(out, f"{name}.png")))
+        fig = plot.overview(res, p, title=f"{name} ({res.backend})")
+        written.append(plot.save(fig, os.path.join(out, f"{name}.png")))
         for fig_name in DEMO_FIGURES[name]:
             say(f"figure {fig_name}")
             written.append(plot.save(draw(fig_name, quick), os.path.join(out, f"{fig_name}.png"), dpi=90))
@@ -497,7 +501,8 @@ def demo(out, *, quick: bool = False, progress: Callable[[str], None] | None = N
         if quick:
             step = max(step, (span[1] - span[0]) / 500)
         cmp = compare_backends(name, h=step, t_end=span[1], theta=RUN_SETTINGS.get(name, {}).get("theta", 1.0),
-                               progress=lambda i, n, b, name=name: say(f"comparing backends on {name}: [{i + 1}/{n}] {b}"))
+                               progress=lambda i, n, b, name=name: say(
+                                   f"comparing backends on {name}: [{i + 1}/{n}] {b}"))
         log(cmp.table())
         log("")
         md.append(cmp.to_markdown())

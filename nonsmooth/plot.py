@@ -314,7 +314,8 @@ def concepts(results: Mapping[str, Any], *, components=None, phase: bool = False
     first = next(iter(results.values()))
     n = first.x.shape[1]
     if phase:
-        comps = _components(components if components is not None else ((0, 1, 2) if n >= 3 else (0, 1)), n, "components")
+        default = (0, 1, 2) if n >= 3 else (0, 1)
+        comps = _components(components if components is not None else default, n, "components")
         if len(comps) not in (2, 3):
             raise ProblemError(f"a phase portrait needs 2 or 3 components, got {len(comps)}")
         fig, ax = _figure_and_ax(ax, projection="3d" if len(comps) == 3 else None, figsize=(6.0, 5.0))

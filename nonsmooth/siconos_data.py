@@ -47,7 +47,8 @@ class _Tokens:
     def error(self, what: str, pos: int | None = None) -> ProblemError:
         pos = self.pos if pos is None else pos
         if pos >= len(self.items):
-            return ProblemError(f"{self.path}: expected {what} at token {pos + 1}, but the file ends after {len(self.items)} tokens")
+            return ProblemError(f"{self.path}: expected {what} at token {pos + 1}, "
+                                f"but the file ends after {len(self.items)} tokens")
         return ProblemError(f"{self.path}: token {pos + 1} ({self.items[pos]!r}): expected {what}")
 
     def next(self, what: str) -> str:
@@ -103,11 +104,13 @@ def _read_matrix(tokens: _Tokens, n: int) -> np.ndarray:
     size0 = tokens.integer("the matrix row count size0", low=1)
     size1 = tokens.integer("the matrix column count size1", low=1)
     if (size0, size1) != (n, n):
-        raise tokens.error(f"a {n} x {n} matrix (the problem size), got size0, size1 = {size0}, {size1}", tokens.pos - 1)
+        raise tokens.error(f"a {n} x {n} matrix (the problem size), got size0, size1 = {size0}, {size1}",
+                           tokens.pos - 1)
     if storage == 0:
         again = (tokens.integer("size0 repeated"), tokens.integer("size1 repeated"))
         if again != (size0, size1):
-            raise tokens.error(f"the dense header to repeat size0, size1 = {size0}, {size1}, got {again}", tokens.pos - 1)
+            raise tokens.error(f"the dense header to repeat size0, size1 = {size0}, {size1}, got {again}",
+                               tokens.pos - 1)
         vals = tokens.reals(size0 * size1, "the dense matrix (column-major)")
         return np.ascontiguousarray(vals.reshape(size1, size0).T)
     if storage != 1:
@@ -151,9 +154,7 @@ def _read_problem(path, extra_vectors: int) -> list[np.ndarray]:
 
 
 def read_lcp(path) -> tuple[np.ndarray, np.ndarray]:
-    """``(M, q)`` of a Siconos LCP file (dense or sparse-block ``M``; trailing text ignored).
-
-    """
+    """``(M, q)`` of a Siconos LCP file (dense or sparse-block ``M``; trailing text ignored)."""
     M, q = _read_problem(path, 0)
     return M, q
 

@@ -90,7 +90,8 @@ def sweep(problem: str, grid: dict[str, Any], *, simulate_options: dict | None =
     valid = problem_parameters(problem)
     unknown = sorted(set(grid) - set(valid))
     if unknown:
-        raise ProblemError(f"problem {problem!r} has no parameter {', '.join(map(repr, unknown))}; its parameters: {', '.join(valid)}")
+        raise ProblemError(f"problem {problem!r} has no parameter {', '.join(map(repr, unknown))}; "
+                           f"its parameters: {', '.join(valid)}")
     executor = executor or ("dask" if client is not None else "serial")
     if executor not in EXECUTORS:
         raise ProblemError(f"executor must be one of {EXECUTORS}, got {executor!r}")
@@ -122,7 +123,8 @@ def sweep(problem: str, grid: dict[str, Any], *, simulate_options: dict | None =
 
     failures = {idx: val for idx, (ok, val) in zip(indices, results) if not ok}
     vals = [val if ok else None for ok, val in results]
-    numeric = all(ok and np.ndim(v) == 0 and isinstance(v, (int, float, np.number, bool, np.bool_)) for (ok, _), v in zip(results, vals))
+    numeric = all(ok and np.ndim(v) == 0 and isinstance(v, (int, float, np.number, bool, np.bool_))
+                  for (ok, _), v in zip(results, vals))
     outcomes = np.empty(shape, dtype=float if numeric else object)
     for idx, v in zip(indices, vals):
         outcomes[idx] = v

@@ -26,8 +26,8 @@ limit (``--cell-timeout``), so a slow or crashing backend cannot stall the run.
 Reference rows call the compiled solvers directly, without any wrapper, in the same run:
 ``daqp direct`` (``daqp.solve``, AVI mode for non-symmetric M), ``quadprog direct``
 (``quadprog.solve_qp``), ``osqp direct`` (set up once, ``update(q)``, warm-started from the
-previous solve, the ``osqp`` backend's tolerances) and ``lemke kernel`` (the numba kernel of ``nonsmooth.backends.lemke``,
-box reduction precomputed), so the cost of our wrapper is visible.
+previous solve, the ``osqp`` backend's tolerances) and ``lemke kernel`` (the numba kernel of
+``nonsmooth.backends.lemke``, box reduction precomputed), so the cost of our wrapper is visible.
 
 Usage::
 
@@ -305,7 +305,8 @@ def ratios(results: dict, sizes) -> list[str]:
         ("lemke", "prepared", "lemke kernel", "direct", "lemke backend prepared / lemke kernel (wrapper overhead)"),
         ("osqp", "prepared", "osqp direct", "direct", "osqp backend prepared / osqp direct (wrapper overhead)"),
         ("osqp", "prepared", "daqp direct", "direct", "osqp prepared / daqp direct"),
-        ("closed_form", "prepared", "daqp direct", "direct", "closed_form prepared (the wrapper's floor) / daqp direct"),
+        ("closed_form", "prepared", "daqp direct", "direct",
+         "closed_form prepared (the wrapper's floor) / daqp direct"),
     ]
     for a, am, b, bm, label in pairs:
         cells = []
@@ -364,7 +365,7 @@ def main(argv=None) -> int:
         pass
 
     results = {}
-    out = [f"# One-step backends: µs per solve\n", f"Machine: {machine_text()}.\n",
+    out = ["# One-step backends: µs per solve\n", f"Machine: {machine_text()}.\n",
            f"Cell: `fresh / prepared` — median µs per solve · max natural residual · ✗f = f of K = {K} "
            "instances failed (residual > 1e-9 or no solution). Reference rows (no wrapper): one time. "
            "`rejected`: the backend's capabilities refuse the problem class.\n"]

@@ -177,7 +177,8 @@ def plot(results: list[dict], path: Path, theta: float) -> None:
             if label.startswith("event"):
                 (line,) = ax.loglog(cpu, err, "k-o", lw=2)
                 for p, c in zip(ok, cpu):
-                    ax.annotate(f"{p['rtol']:.0e}", (c, p["error"]), fontsize=7, xytext=(4, 2), textcoords="offset points")
+                    ax.annotate(f"{p['rtol']:.0e}", (c, p["error"]), fontsize=7, xytext=(4, 2),
+                                textcoords="offset points")
             else:
                 (line,) = ax.loglog(cpu, err, "-s" if "auto" in label else "--.", ms=4, alpha=0.85, color=color[label])
             legend.setdefault(label.replace("time-stepping: ", "TS "), line)

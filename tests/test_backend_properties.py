@@ -78,7 +78,10 @@ def _matrix(kind: str, m: int, rng) -> np.ndarray:
 
 
 def _box_solution(rng, lb, ub, degenerate: float = 0.0):
-    """A point of the box and a ``w*`` complementary to it (``degenerate``: chance of ``z*_i`` at a bound with ``w*_i = 0``)."""
+    """A point of the box and a ``w*`` complementary to it.
+
+    ``degenerate``: the chance of ``z*_i`` at a bound with ``w*_i = 0``.
+    """
     m = lb.size
     z, w = np.empty(m), np.empty(m)
     for i in range(m):
@@ -143,7 +146,8 @@ def test_random_box_vi(kind, m, seed, infinite):
 
 
 @SETTINGS
-@given(kind=kinds, m=sizes, seed=seeds, which=st.sampled_from(["q_zero", "ties", "degenerate_pairs"]), box=st.booleans())
+@given(kind=kinds, m=sizes, seed=seeds, which=st.sampled_from(["q_zero", "ties", "degenerate_pairs"]),
+       box=st.booleans())
 def test_degenerate(kind, m, seed, which, box):
     rng = np.random.default_rng(seed)
     lb, ub = (-np.ones(m), np.ones(m)) if box else (np.zeros(m), np.full(m, np.inf))
@@ -170,7 +174,10 @@ def test_badly_scaled(kind, m, seed, box):
     rng = np.random.default_rng(seed)
     d = 10.0 ** rng.uniform(-2.5, 2.5, m)
     M0 = _matrix(kind, m, rng)
-    M = d[:, None] * M0 * d[None, :] if kind == "spd" else d[:, None] * M0 * (10.0 ** rng.uniform(-2.5, 2.5, m))[None, :]
+    if kind == "spd":
+        M = d[:, None] * M0 * d[None, :]
+    else:
+        M = d[:, None] * M0 * (10.0 ** rng.uniform(-2.5, 2.5, m))[None, :]
     lb, ub = (-np.ones(m), np.ones(m)) if box else (np.zeros(m), np.full(m, np.inf))
     z, w = _box_solution(rng, lb, ub)
     w = w * 10.0 ** rng.uniform(-2.5, 2.5, m)

@@ -72,7 +72,8 @@ def test_backend_on_case(name, case):
         assert msg is None, msg
     if backend.capabilities.all_solutions:
         for s in case.solutions:
-            assert any(case.matches(found, s) for found in result.solutions), f"solution {s} not among {result.solutions}"
+            assert any(case.matches(found, s) for found in result.solutions), (
+                f"solution {s} not among {result.solutions}")
     elif len(case.solutions) > 1 and not case.unique and case.check is None:
         assert any(case.matches(z, s) for s in case.solutions) or result.residual <= 1e-9
 
@@ -188,6 +189,7 @@ def test_lemke_kernel_api():
 def test_lemke_tie_tolerances_scale_with_the_problem(scale_M, scale_q):
     """lcp_tobenna (integer data, many degenerate ties) takes the same 127-pivot path at any scale."""
     from nonsmooth import BoxVI
+
     from onestep_cases import BY_NAME
 
     case = BY_NAME["lcp_tobenna"]

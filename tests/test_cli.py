@@ -130,8 +130,8 @@ def test_backends_table_lists_installed_and_missing(capsys):
 
 def test_compare_prints_a_row_per_backend(capsys, tmp_path):
     md = tmp_path / "cmp.md"
-    code, out, err = run(capsys, "compare", "watt", "--t-end", "2", "--h", "0.01", "--backends", "auto,closed_form,lemke",
-                         "--out", str(md))
+    code, out, err = run(capsys, "compare", "watt", "--t-end", "2", "--h", "0.01",
+                         "--backends", "auto,closed_form,lemke", "--out", str(md))
     assert code == 0, err
     body = out.split("\n\n")[1].splitlines()
     assert body[0].split()[:2] == ["backend", "status"]

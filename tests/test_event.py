@@ -17,7 +17,6 @@ from nonsmooth.event import simulate_event
 from nonsmooth.filippov import FilippovSystem
 from nonsmooth.results import MODE_INTERIOR, MODE_LOWER, MODE_UPPER
 
-
 # -- exact piecewise solution of LTI systems ---------------------------------------------
 
 def expm(M):
@@ -280,7 +279,8 @@ def test_time_dependent_f_matches_the_augmented_lti_system():
     Aa[:2, :2], Aa[:2, 2], Aa[2, 3], Aa[3, 2] = A, d, w, -w
     Ba, Ca = np.r_[B, 0.0, 0.0], np.r_[C, 0.0, 0.0]
     T = 15.0
-    _, events, sol = exact_piecewise(Aa, np.zeros(4), Ba, Ca, 0.0, (-0.3, 0.3, -0.5, 0.5), np.array([0.2, 0.0, 0.0, 1.0]), T)
+    _, events, sol = exact_piecewise(Aa, np.zeros(4), Ba, Ca, 0.0, (-0.3, 0.3, -0.5, 0.5),
+                                     np.array([0.2, 0.0, 0.0, 1.0]), T)
     res = simulate_event(nl, [0.2, 0.0], (0.0, T), rtol=1e-12, atol=1e-14)
     assert [ev.kind for ev in res.events] == [k for _, k in events] and len(events) >= 4
     assert np.max(np.abs([ev.t - te for ev, (te, _) in zip(res.events, events)])) < 1e-8
@@ -335,7 +335,8 @@ def test_grazing_arc_stays_on_its_side():
 
 def test_start_on_the_surface_where_both_fields_push_up():
     # y' = x2 − λ with x2 = 3 > 1: both sides point up, the solution leaves into y > 0 at once
-    sys = ns.LinearSystem(np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[-1.0], [0.0]]), np.array([[1.0, 0.0]]), ns.Sign())
+    sys = ns.LinearSystem(np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[-1.0], [0.0]]), np.array([[1.0, 0.0]]),
+                          ns.Sign())
     res = simulate_event(sys, [0.0, 3.0], (0.0, 1.0), rtol=1e-12, atol=1e-14)
     assert res.mode[0, 0] == MODE_UPPER and res.events == ()
     assert np.allclose(res.x[-1], [2.0, 3.0], atol=1e-12)
@@ -415,7 +416,8 @@ def test_bad_options_are_problem_errors(options, match):
 @pytest.mark.parametrize("make, match", [
     (lambda: ns.LinearSystem(np.zeros((2, 2)), np.eye(2), np.eye(2), ns.Sign()), "m = 2"),
     (lambda: ns.LinearSystem(np.zeros((1, 1)), -np.ones((1, 1)), np.ones((1, 1)), ns.Sign(), D=[[1.0]]), "D = 0"),
-    (lambda: ns.LinearSystem(np.zeros((1, 1)), np.ones((1, 1)), np.ones((1, 1)), ns.Complementarity()), "complementarity"),
+    (lambda: ns.LinearSystem(np.zeros((1, 1)), np.ones((1, 1)), np.ones((1, 1)), ns.Complementarity()),
+     "complementarity"),
 ])
 def test_unsupported_systems_are_rejected_clearly(make, match):
     sys = make()

@@ -111,14 +111,15 @@ def test_multiplier_shows_static_set_of_stiction():
 
 
 def test_law_characteristic_relay_stiction_complementarity():
-    ax_lines = lambda fig: [(tuple(l.get_xdata()), tuple(l.get_ydata())) for l in fig.axes[0].lines]  # noqa: E731
+    ax_lines = lambda fig: [(tuple(ln.get_xdata()), tuple(ln.get_ydata())) for ln in fig.axes[0].lines]  # noqa: E731
     fig = plot.law_characteristic(ns.Relay(-0.5, 2.0), y_range=(-1, 1))
     segs = ax_lines(fig)
-    assert ((-1.0, 0.0), (-0.5, -0.5)) in segs and ((0.0, 1.0), (2.0, 2.0)) in segs and ((0.0, 0.0), (-0.5, 2.0)) in segs
+    assert ((-1.0, 0.0), (-0.5, -0.5)) in segs and ((0.0, 1.0), (2.0, 2.0)) in segs
+    assert ((0.0, 0.0), (-0.5, 2.0)) in segs
     fig = plot.law_characteristic(ns.Relay(-0.5, 2.0), negate=True)
     assert ((-1.0, 0.0), (0.5, 0.5)) in ax_lines(fig)
     fig = plot.law_characteristic(ns.Stiction(dynamic=(-1, 1), static=(-1.5, 1.5)))
-    static = [l for l in fig.axes[0].lines if l.get_label() == "static"]
+    static = [ln for ln in fig.axes[0].lines if ln.get_label() == "static"]
     assert static and min(static[0].get_ydata()) == -1.5
     fig = plot.law_characteristic(ns.Complementarity(), y_range=(-1, 1))
     segs = ax_lines(fig)
@@ -130,7 +131,7 @@ def test_law_characteristic_relay_stiction_complementarity():
 
 def test_law_characteristic_overlays_regularizations():
     fig = plot.law_characteristic(ns.Sign(), eps=(0.5, 0.1), y_range=(-1, 1))
-    reg = {l.get_label(): l for l in fig.axes[0].lines if l.get_label().startswith("ε")}
+    reg = {ln.get_label(): ln for ln in fig.axes[0].lines if ln.get_label().startswith("ε")}
     assert set(reg) == {"ε = 0.5", "ε = 0.1"}
     y, v = reg["ε = 0.5"].get_xdata(), reg["ε = 0.5"].get_ydata()
     np.testing.assert_allclose(v, np.clip(y / 0.5, -1, 1))

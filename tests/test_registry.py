@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 
 import nonsmooth
-from nonsmooth import Problem, ProblemError, get_problem, list_problems, simulate
-from nonsmooth import registry
+from nonsmooth import Problem, ProblemError, get_problem, list_problems, registry, simulate
 
 BUILTINS = ["watt", "drill", "chua", "optimal_control", "stiction", "relay_feedback", "two_masses"]
 
@@ -142,7 +141,8 @@ def _fake_entry_points(*eps):
 
 def test_plugin_problem_from_entry_points(monkeypatch):
     shadow = FakeEntryPoint("watt", lambda **kw: pytest.fail("a plugin must not shadow a built-in"))
-    monkeypatch.setattr(registry, "entry_points", _fake_entry_points(FakeEntryPoint("plugin_oscillator", plugin_oscillator), shadow))
+    fake = _fake_entry_points(FakeEntryPoint("plugin_oscillator", plugin_oscillator), shadow)
+    monkeypatch.setattr(registry, "entry_points", fake)
     assert list_problems() == BUILTINS + ["plugin_oscillator"]
     p = get_problem("plugin_oscillator", k=3.0)
     assert p.params == {"k": 3.0}

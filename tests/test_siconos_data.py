@@ -59,7 +59,8 @@ def _write(tmp_path, text, name="bad.dat"):
 
 
 @pytest.mark.parametrize("text, token, what", [
-    ("2\n0\n2\n2\n2 2\n1 0\n0 1\n-1\n", 11, "2 reals for q from token 11, but the file ends"),  # q truncated: the file ends
+    # q truncated: the file ends
+    ("2\n0\n2\n2\n2 2\n1 0\n0 1\n-1\n", 11, "2 reals for q from token 11, but the file ends"),
     ("2\n0\n2\n2\n2 2\n1 0\nx 1\n-1 -1\n", 9, "a real (entry 3 of the dense matrix"),
     ("2\n2\n2\n2\n", 2, "CSparse (2) is not supported"),
     ("2\n0\n3\n3\n3 3\n", 4, "a 2 x 2 matrix"),

@@ -132,7 +132,8 @@ class Backend:
         unknown = sorted(set(options) - set(names))
         if unknown:
             valid = ", ".join(names) if names else "none"
-            raise ProblemError(f"backend {cls.name!r} has no option {', '.join(map(repr, unknown))}; valid options: {valid}")
+            raise ProblemError(f"backend {cls.name!r} has no option {', '.join(map(repr, unknown))}; "
+                               f"valid options: {valid}")
         try:
             return cls.Options(**options)
         except (TypeError, ValueError) as exc:
@@ -240,7 +241,8 @@ class Prepared:
             if not (type(z) is np.ndarray and z.dtype == np.float64 and z.ndim == 1 and z.flags.c_contiguous):
                 z = np.ascontiguousarray(z, dtype=float).reshape(-1)
             if z.shape[0] != m:
-                z, raw.status, raw.message = None, Status.FAILED, raw.message or f"backend returned {z.shape[0]} values for m = {m}"
+                z, raw.status, raw.message = (None, Status.FAILED,
+                                              raw.message or f"backend returned {z.shape[0]} values for m = {m}")
         if z is None:
             z, w, residual = np.full(m, np.nan), np.full(m, np.nan), float("inf")
         else:

@@ -86,7 +86,8 @@ class DAQPOptions:
             raise ProblemError(f"eps_prox must be finite, got {self.eps_prox!r}")
         if not float(self.time_limit) >= 0.0:
             raise ProblemError(f"time_limit must be >= 0, got {self.time_limit!r}")
-        if not isinstance(self.iter_limit, (int, np.integer)) or isinstance(self.iter_limit, bool) or self.iter_limit < 1:
+        if (not isinstance(self.iter_limit, (int, np.integer)) or isinstance(self.iter_limit, bool)
+                or self.iter_limit < 1):
             raise ProblemError(f"iter_limit must be an integer >= 1, got {self.iter_limit!r}")
 
     def settings(self) -> dict:

@@ -27,7 +27,6 @@ are deduplicated.
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -72,7 +71,8 @@ def enumerate_solutions(M, q, lb, ub, static_lb=None, static_ub=None, tol: float
     qscale = float(np.abs(q).max(initial=0.0))
     # branch codes per component: 0 = z at lb (w >= 0), 1 = z at ub (w <= 0), 2 = w = 0 (z free);
     # lb = ub is the one bound branch, without a sign condition
-    allowed = [[k for k, ok in ((AT_LB, np.isfinite(lb[i])), (AT_UB, np.isfinite(ub[i]) and ub[i] != lb[i]), (FREE, True)) if ok]
+    allowed = [[k for k, ok in ((AT_LB, np.isfinite(lb[i])), (AT_UB, np.isfinite(ub[i]) and ub[i] != lb[i]),
+                                (FREE, True)) if ok]
                for i in range(m)]
     codes = np.stack(np.meshgrid(*allowed, indexing="ij"), axis=-1).reshape(-1, m).astype(np.int8)
     fixed = lb == ub

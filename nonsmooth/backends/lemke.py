@@ -353,9 +353,7 @@ def _jit(name: str):
     """The numba-compiled kernel ``name``, built once (helpers registered as jitable)."""
     if not _JIT:
         import numba
-        from numba.extending import register_jitable
-
-        from numba.extending import overload
+        from numba.extending import overload, register_jitable
 
         overload(_pivot)(lambda T, r, c: _pivot_loops)
         overload(_ratio_row)(lambda T, c, basis, rows: _ratio_row_loops)
@@ -378,8 +376,10 @@ def compiled_lemke_box():
 
 
 def compiled_lemke_affine():
-    """``numba.njit(cache=True)(lemke_affine_kernel)``, built once: for fixed bounds, call
-    :func:`box_reduction` once and this per ``q`` (what :class:`LemkeBackend` does)."""
+    """``numba.njit(cache=True)(lemke_affine_kernel)``, built once.
+
+    For fixed bounds, call :func:`box_reduction` once and this per ``q`` (what :class:`LemkeBackend` does).
+    """
     return _jit("lemke_affine_kernel")
 
 
@@ -399,7 +399,9 @@ class LemkeOptions:
     compiled: bool = True
 
     def __post_init__(self):
-        if self.max_pivots is not None and (isinstance(self.max_pivots, bool) or not isinstance(self.max_pivots, (int, np.integer)) or self.max_pivots < 1):
+        if self.max_pivots is not None and (isinstance(self.max_pivots, bool)
+                                            or not isinstance(self.max_pivots, (int, np.integer))
+                                            or self.max_pivots < 1):
             raise ValueError(f"max_pivots must be a positive integer or None, got {self.max_pivots!r}")
         if not isinstance(self.compiled, (bool, np.bool_)):
             raise ValueError(f"compiled must be True or False, got {self.compiled!r}")

@@ -144,7 +144,8 @@ class NewtonOptions:
             raise ValueError(f"merit must be 'fischer_burmeister' or 'min', got {self.merit!r}")
         if isinstance(self.tol, bool) or not isinstance(self.tol, (int, float)) or not 0 < self.tol < 1:
             raise ValueError(f"tol must be a number in (0, 1), got {self.tol!r}")
-        if isinstance(self.max_iterations, bool) or not isinstance(self.max_iterations, (int, np.integer)) or self.max_iterations < 1:
+        if (isinstance(self.max_iterations, bool) or not isinstance(self.max_iterations, (int, np.integer))
+                or self.max_iterations < 1):
             raise ValueError(f"max_iterations must be a positive integer, got {self.max_iterations!r}")
         if not isinstance(self.line_search, (bool, np.bool_)):
             raise ValueError(f"line_search must be True or False, got {self.line_search!r}")

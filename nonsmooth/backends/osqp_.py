@@ -93,7 +93,8 @@ class OSQPOptions:
             raise ProblemError(f"alpha must be in (0, 2), got {self.alpha!r}")
         for name in ("max_iter", "polish_refine_iter", "scaling"):
             value = getattr(self, name)
-            if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < (1 if name == "max_iter" else 0):
+            minimum = 1 if name == "max_iter" else 0
+            if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < minimum:
                 raise ProblemError(f"{name} must be an integer >= {1 if name == 'max_iter' else 0}, got {value!r}")
         if self.eps_abs == 0.0 and self.eps_rel == 0.0:
             raise ProblemError("eps_abs and eps_rel cannot both be 0")
@@ -176,7 +177,8 @@ class OSQPBackend(Backend):
         status, has_point = _STATUS.get(code, (Status.FAILED, False))
         z = np.array(res.x, dtype=float) if has_point and res.x is not None else None
         iterations, extras = int(info.iter), {"osqp_status": info.status, "osqp_polish": int(info.status_polish)}
-        if o.polish and o.polish_retry_eps > 0 and z is not None and (status is not Status.SOLVED or info.status_polish < 0):
+        if (o.polish and o.polish_retry_eps > 0 and z is not None
+                and (status is not Status.SOLVED or info.status_polish < 0)):
             # ADMM stalled (ill-conditioned M) or polishing failed: re-run from the last iterate at a loose
             # tolerance, so that OSQP stops at once and polishes; keep whichever point has the lower residual.
             solver.update_settings(eps_abs=o.polish_retry_eps, eps_rel=o.polish_retry_eps)

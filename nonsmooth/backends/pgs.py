@@ -99,9 +99,11 @@ class PGSOptions:
     def __post_init__(self):
         if isinstance(self.tol, bool) or not isinstance(self.tol, (int, float)) or not 0 < self.tol < 1:
             raise ValueError(f"tol must be a number in (0, 1), got {self.tol!r}")
-        if isinstance(self.max_sweeps, bool) or not isinstance(self.max_sweeps, (int, np.integer)) or self.max_sweeps < 1:
+        if (isinstance(self.max_sweeps, bool) or not isinstance(self.max_sweeps, (int, np.integer))
+                or self.max_sweeps < 1):
             raise ValueError(f"max_sweeps must be a positive integer, got {self.max_sweeps!r}")
-        if isinstance(self.relaxation, bool) or not isinstance(self.relaxation, (int, float)) or not 0 < self.relaxation < 2:
+        if (isinstance(self.relaxation, bool) or not isinstance(self.relaxation, (int, float))
+                or not 0 < self.relaxation < 2):
             raise ValueError(f"relaxation must be a number in (0, 2), got {self.relaxation!r}")
         if not isinstance(self.compiled, (bool, np.bool_)):
             raise ValueError(f"compiled must be True or False, got {self.compiled!r}")
@@ -127,8 +129,8 @@ class PGSBackend(Backend):
         diag = np.diag(M)
         if np.any(diag <= 0.0):
             i = int(np.argmax(diag <= 0.0))
-            return (f"projected Gauss-Seidel divides by the diagonal, which must be positive, but M[{i}, {i}] = {diag[i]}; "
-                    "use lemke or newton")
+            return ("projected Gauss-Seidel divides by the diagonal, which must be positive, "
+                    f"but M[{i}, {i}] = {diag[i]}; use lemke or newton")
         if not problem.is_symmetric and not np.all(diag > np.abs(M).sum(axis=1) - diag):
             return ("projected Gauss-Seidel may diverge on a non-symmetric M that is not strictly diagonally dominant; "
                     "use lemke or newton")

@@ -87,7 +87,8 @@ class ProxsuiteOptions:
         if not isinstance(self.max_iter, (int, np.integer)) or isinstance(self.max_iter, bool) or self.max_iter < 1:
             raise ProblemError(f"max_iter must be an integer >= 1, got {self.max_iter!r}")
         if self.initial_guess not in _GUESS:
-            raise ProblemError(f"initial_guess must be one of {', '.join(map(repr, _GUESS))}, got {self.initial_guess!r}")
+            raise ProblemError(f"initial_guess must be one of {', '.join(map(repr, _GUESS))}, "
+                               f"got {self.initial_guess!r}")
 
 
 class ProxsuiteBackend(Backend):
@@ -119,7 +120,8 @@ class ProxsuiteBackend(Backend):
         # "previous_result" must not be set before the first solve (proxsuite 0.8 segfaults); see _solve.
         guess = "none" if o.initial_guess in ("previous_result", "warm_start") else o.initial_guess
         s.initial_guess = getattr(proxqp.InitialGuess, _GUESS[guess])
-        qp.init(np.array(problem.M, order="C"), np.zeros(m), None, None, None, None, None, problem.lb.copy(), problem.ub.copy())
+        qp.init(np.array(problem.M, order="C"), np.zeros(m), None, None, None, None, None,
+                problem.lb.copy(), problem.ub.copy())
         codes = {getattr(proxqp.QPSolverOutput, n): n for n in proxqp.QPSolverOutput.__members__}
         return {"qp": qp, "proxqp": proxqp, "codes": codes, "solved_once": False, "cold": s.initial_guess}
 
@@ -149,6 +151,7 @@ class ProxsuiteBackend(Backend):
             status = Status.INFEASIBLE
         else:
             status = Status.FAILED
-        z = np.array(res.x, dtype=float) if status in (Status.SOLVED, Status.MAX_ITERATIONS, Status.INACCURATE) else None
+        has_point = status in (Status.SOLVED, Status.MAX_ITERATIONS, Status.INACCURATE)
+        z = np.array(res.x, dtype=float) if has_point else None
         return RawSolution(z, status, iterations=int(res.info.iter), message=f"proxsuite: {code}",
                            extras={"proxsuite_status": code})

@@ -96,7 +96,8 @@ TUNED_OPTIONS: dict[str, dict[str, Any]] = {
     # not measured: defaults 5e-5 residuals in the notes
     "ecos": {"abstol": 1e-12, "reltol": 1e-12, "feastol": 1e-12},
     # HiGHS' QP solver regularizes the Hessian by 1e-7 by default: residuals 1e-8; 0 makes it exact (PD M)
-    "highs": {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10, "qp_regularization_value": 0.0},
+    "highs": {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10,
+              "qp_regularization_value": 0.0},
     # ADMM: defaults 1e-3 residuals; as the osqp backend (eps 1e-10 + polishing)
     "osqp": {"eps_abs": 1e-10, "eps_rel": 1e-10, "polishing": True, "polish_refine_iter": 20, "max_iter": 20000},
     # interior point: default eps 1e-8 give 1e-7 residuals
@@ -162,7 +163,8 @@ class QpsolversBackend(Backend):
 
         solver = self.solver
         if solver not in qpsolvers.available_solvers:
-            raise ProblemError(f"qpsolvers cannot load solver {solver!r} (found: {', '.join(qpsolvers.available_solvers)})")
+            raise ProblemError(f"qpsolvers cannot load solver {solver!r} "
+                               f"(found: {', '.join(qpsolvers.available_solvers)})")
         o = self.options
         kwargs = {**(TUNED_OPTIONS.get(solver, {}) if o.tuned else {}), **o.solver_options}
         M = 0.5 * (problem.M + problem.M.T)
@@ -184,7 +186,8 @@ class QpsolversBackend(Backend):
         qps = state["qpsolvers"]
         P, lb, ub = state["P"], state["lb"], state["ub"]
         # copies: some interfaces overwrite their input (qpsolvers 4.13 + pyqpmad factors P in place)
-        qp = qps.Problem(P.copy(), problem.q.copy(), lb=None if lb is None else lb.copy(), ub=None if ub is None else ub.copy())
+        qp = qps.Problem(P.copy(), problem.q.copy(), lb=None if lb is None else lb.copy(),
+                         ub=None if ub is None else ub.copy())
         initvals = np.array(z0, dtype=float) if (z0 is not None and state["warm"]) else None
         saved = sys.stdout
         with warnings.catch_warnings():
@@ -201,8 +204,8 @@ class QpsolversBackend(Backend):
         if x is not None and (x.shape != problem.q.shape or not np.all(np.isfinite(x))):
             x = None
         status = Status.SOLVED if sol.found else Status.FAILED  # the point, if any, is still verified
-        return RawSolution(x, status, message="" if sol.found else f"qpsolvers:{self.solver}: solver reported no solution",
-                           extras={"qpsolvers_found": bool(sol.found)})
+        message = "" if sol.found else f"qpsolvers:{self.solver}: solver reported no solution"
+        return RawSolution(x, status, message=message, extras={"qpsolvers_found": bool(sol.found)})
 
 
 _CLASSES: dict[str, type[Backend]] = {}

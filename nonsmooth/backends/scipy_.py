@@ -69,9 +69,11 @@ class ScipyOptions:
             raise ProblemError(f"method must be one of {', '.join(map(repr, _METHODS))}, got {self.method!r}")
         for name in ("tol", "singular_rtol", "prox_rho", "prox_tol"):
             positive(getattr(self, name), name)
-        if self.max_iter is not None and (not isinstance(self.max_iter, (int, np.integer)) or isinstance(self.max_iter, bool) or self.max_iter < 1):
+        if self.max_iter is not None and (not isinstance(self.max_iter, (int, np.integer))
+                                          or isinstance(self.max_iter, bool) or self.max_iter < 1):
             raise ProblemError(f"max_iter must be a positive integer or None, got {self.max_iter!r}")
-        if not isinstance(self.prox_max_iter, (int, np.integer)) or isinstance(self.prox_max_iter, bool) or self.prox_max_iter < 1:
+        if (not isinstance(self.prox_max_iter, (int, np.integer)) or isinstance(self.prox_max_iter, bool)
+                or self.prox_max_iter < 1):
             raise ProblemError(f"prox_max_iter must be an integer >= 1, got {self.prox_max_iter!r}")
 
 
@@ -97,7 +99,8 @@ class ScipyBackend(Backend):
         lb, ub = problem.lb[free], problem.ub[free]
         one_sided = bool(np.all(np.isfinite(lb)) and np.all(ub == np.inf))
         if o.method == "nnls" and not one_sided:
-            raise ProblemError("method='nnls' needs finite lb and ub = +inf (an LCP or a shifted one); use 'bvls' or 'auto'")
+            raise ProblemError("method='nnls' needs finite lb and ub = +inf (an LCP or a shifted one); "
+                               "use 'bvls' or 'auto'")
         method = o.method if o.method != "auto" else ("nnls" if one_sided else "bvls")
         eig = np.linalg.eigvalsh(Mf) if Mf.size else np.ones(1)
         singular = bool(eig[0] <= o.singular_rtol * max(eig[-1], np.finfo(float).tiny))
