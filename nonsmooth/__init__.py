@@ -13,7 +13,7 @@ from .laws import Complementarity, Law, Relay, Sign, Stack, Stiction
 from .onestep import BoxVI, OneStepResult, Status, natural_residual, solve_lcp, solve_relay
 from .registry import Problem, get_problem, list_problems
 from .results import Event, SimulationResult
-from .simulation import simulate
+from .methods import simulate
 from .sweep import SweepResult, sweep
 from .systems import LinearSystem, NonlinearSystem
 

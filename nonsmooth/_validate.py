@@ -59,5 +59,15 @@ def positive(value, name: str) -> float:
     return val
 
 
+def check_t_span(t_span) -> tuple[float, float]:
+    try:
+        t0, t1 = (float(v) for v in t_span)
+    except (TypeError, ValueError):
+        raise ProblemError(f"t_span must be a pair (t0, t1) of numbers, got {t_span!r}") from None
+    if not (np.isfinite(t0) and np.isfinite(t1)) or t1 <= t0:
+        raise ProblemError(f"t_span must satisfy t0 < t1 (finite), got {t_span!r}")
+    return t0, t1
+
+
 def _shape_text(shape) -> str:
     return "(" + ", ".join("any" if s is None else str(s) for s in shape) + ")"

@@ -261,7 +261,7 @@ def _problem_and_span(args):
 
 
 def cmd_simulate(args) -> int:
-    from .simulation import simulate
+    from .methods import simulate
 
     p, t_span = _problem_and_span(args)
     opts = _method_options(args, t_span)

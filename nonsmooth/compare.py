@@ -155,7 +155,7 @@ def _problem(problem, params):
 
 def _reference(problem, t_span, rtol, atol):
     """(x(t1) of the event-driven reference, description) or (None, why not)."""
-    from .simulation import simulate
+    from .methods import simulate
 
     try:
         ref = simulate(problem.system, problem.x0, t_span, method="event", rtol=rtol, atol=atol)
@@ -208,7 +208,8 @@ def compare_backends(problem, *, h: float, t_end: float | None = None, theta: fl
         Unknown problem, parameter or option.
     """
     from . import backends as registry
-    from .simulation import check_t_span, simulate
+    from ._validate import check_t_span
+    from .methods import simulate
 
     prob = _problem(problem, params)
     t0, t1 = prob.t_span

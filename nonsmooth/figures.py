@@ -71,13 +71,13 @@ def ordinary_rhs(system) -> Callable:
     cache: dict = {}
 
     def rhs(t, x):
-        y = np.atleast_1d(system.g(t, x))
+        y = np.atleast_1d(system.g_at(t, x))
         if law.is_time_dependent:
-            arr = law.arrays(y.size, t)
+            arr = system.law_arrays(y.size, t)
         else:
-            arr = cache.setdefault("arrays", law.arrays(y.size, t))
+            arr = cache.setdefault("arrays", system.law_arrays(y.size, t))
         lam = (arr.lb + arr.ub) / 2 + (arr.ub - arr.lb) / 2 * np.sign(y)
-        return system.f(t, x) + system.G_at(t, x) @ lam
+        return system.f_at(t, x) + system.G_at(t, x) @ lam
 
     return rhs
 
@@ -102,7 +102,7 @@ def rk4(rhs: Callable, x0, t_span, h: float):
 def _event_or_none(problem, span, rtol=1e-9, atol=1e-11, **options):
     """The event-driven reference, or None when it is not available for this problem."""
     from .errors import NonsmoothError
-    from .simulation import simulate
+    from .methods import simulate
 
     try:
         res = simulate(problem.system, problem.x0, span, method="event", rtol=rtol, atol=atol, **options)
@@ -189,7 +189,7 @@ def watt_ode45(quick: bool = False):
 def watt_filippov(quick: bool = False):
     """The Watt governor as a differential inclusion: exact sliding, rest on the segment."""
     from . import plot
-    from .simulation import simulate
+    from .methods import simulate
 
     p, span = _watt(quick)
     res = simulate(p.system, p.x0, span, h=_h(span, quick), backend="auto")
@@ -212,7 +212,7 @@ def watt_filippov(quick: bool = False):
 
 
 def _drill_case(p, span, quick):
-    from .simulation import simulate
+    from .methods import simulate
 
     return simulate(p.system, p.x0, span, h=_h(span, quick, STEPS["nonlinear"]))
 
@@ -250,7 +250,7 @@ def chua_hidden_attractor(quick: bool = False):
     """Chua's hidden attractor: time-stepping, the event-driven Filippov solution, AP as ε decreases."""
     from . import plot
     from .registry import get_problem
-    from .simulation import simulate
+    from .methods import simulate
 
     p = get_problem("chua")
     span = (0.0, 10.0 if quick else 25.0)
@@ -280,7 +280,7 @@ def stiction_concepts(quick: bool = False):
     """GLY (the static interval kept) against Filippov and AP (which cannot see it)."""
     from . import plot
     from .registry import get_problem
-    from .simulation import simulate
+    from .methods import simulate
 
     p = get_problem("stiction")
     span = _span(p, quick)
@@ -375,7 +375,7 @@ def run_problem(name: str, *, quick: bool = False, **params):
     at most about 20 000 states are kept. Returns ``(problem, result)``.
     """
     from .registry import get_problem
-    from .simulation import simulate
+    from .methods import simulate
 
     p = get_problem(name, **params)
     span = _span(p, False)

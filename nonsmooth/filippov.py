@@ -85,26 +85,31 @@ class FilippovSystem:
                 raise ProblemError(f"dH(t, x) must return shape ({n},), got {d.shape}")
         return n, 1
 
-    # The callable interface of NonlinearSystem.
-    def f(self, t, x):
+    args = None
+
+    # The evaluation interface of NonlinearSystem.
+    def f_at(self, t, x):
         return np.asarray(self.F2(t, x), dtype=float)
 
     def G_at(self, t, x):
         return (np.asarray(self.F1(t, x), dtype=float) - np.asarray(self.F2(t, x), dtype=float)).reshape(-1, 1)
 
-    def g(self, t, x):
+    def g_at(self, t, x):
         return np.atleast_1d(np.asarray(self.H(t, x), dtype=float)).reshape(1)
 
     def D_matrix(self, m: int) -> np.ndarray:
         return np.zeros((m, m))
 
+    def law_arrays(self, m: int, t: float = 0.0):
+        return self.law.arrays(m, t)
+
     def jac_f_at(self, t, x):
-        return _fd_jacobian(self.f, t, x)
+        return _fd_jacobian(self.f_at, t, x)
 
     def jac_g_at(self, t, x):
         if self.dH is not None:
             return np.asarray(self.dH(t, x), dtype=float).reshape(1, -1)
-        return _fd_jacobian(self.g, t, x)
+        return _fd_jacobian(self.g_at, t, x)
 
     def jac_G_at(self, t, x, lam):
         """``∂((F1 − F2) λ)/∂x`` by finite differences."""

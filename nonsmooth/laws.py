@@ -16,6 +16,8 @@ meaning
 
 Bounds may be callables of time ``t`` (returning a float), for loads that
 change during a simulation (the drill's load jump); :meth:`Law.at` evaluates them.
+A system with parameters (``args=p``) calls them as ``bound(t, p)``, like its
+other functions; numba-compiled bounds stay inside the compiled step loop.
 """
 
 from __future__ import annotations
@@ -63,8 +65,11 @@ def _bound(value: Bound, name: str) -> Bound:
     return float(arr) if arr.ndim == 0 else tuple(arr.tolist())
 
 
-def _eval(value: Bound, t: float) -> np.ndarray:
-    return np.atleast_1d(np.asarray(value(t) if callable(value) else value, dtype=float))
+def _eval(value: Bound, t: float, args=None) -> np.ndarray:
+    """A bound at ``t``: a callable is called as ``value(t)``, or ``value(t, args)`` when the system has ``args``."""
+    if callable(value):
+        value = value(t) if args is None else value(t, args)
+    return np.atleast_1d(np.asarray(value, dtype=float))
 
 
 def _size_of(*values: Bound) -> int | None:
@@ -84,17 +89,17 @@ class Law:
     def is_time_dependent(self) -> bool:
         return False
 
-    def at(self, t: float) -> "Law":
-        """This law with time-dependent bounds evaluated at ``t``."""
+    def at(self, t: float, args=None) -> "Law":
+        """This law with time-dependent bounds evaluated at ``t`` (callables get ``args`` when given)."""
         return self
 
-    def arrays(self, m: int, t: float = 0.0) -> LawArrays:
-        """Normal form for ``m`` components at time ``t``."""
+    def arrays(self, m: int, t: float = 0.0, args=None) -> LawArrays:
+        """Normal form for ``m`` components at time ``t`` (callable bounds get ``args`` when given)."""
         raise NotImplementedError
 
-    def arrays_on(self, m: int, times: np.ndarray) -> LawArrays:
+    def arrays_on(self, m: int, times: np.ndarray, args=None) -> LawArrays:
         """Normal form on a time grid: bounds as ``(len(times), m)`` arrays (sign stays ``(m,)``)."""
-        rows = [self.arrays(m, float(t)) for t in times]
+        rows = [self.arrays(m, float(t), args) for t in times]
         stack = lambda f: np.array([getattr(r, f) for r in rows], dtype=float)  # noqa: E731
         return LawArrays(rows[0].sign, stack("lb"), stack("ub"), stack("static_lb"), stack("static_ub"))
 
@@ -156,36 +161,42 @@ class Relay(Law):
     def is_time_dependent(self) -> bool:
         return callable(self.lb) or callable(self.ub)
 
-    def at(self, t: float) -> "Relay":
+    def at(self, t: float, args=None) -> "Relay":
         if not self.is_time_dependent:
             return self
-        return type(self)(*(self._scalar_or_tuple(_eval(b, t)) for b in (self.lb, self.ub)))
+        return type(self)(*(self._scalar_or_tuple(_eval(b, t, args)) for b in (self.lb, self.ub)))
 
     @staticmethod
     def _scalar_or_tuple(arr: np.ndarray):
         return float(arr[0]) if arr.size == 1 else tuple(arr.tolist())
 
-    def arrays(self, m: int, t: float = 0.0) -> LawArrays:
+    def arrays(self, m: int, t: float = 0.0, args=None) -> LawArrays:
         self._check_size(m)
-        lb = np.broadcast_to(_eval(self.lb, t), (m,)).astype(float)
-        ub = np.broadcast_to(_eval(self.ub, t), (m,)).astype(float)
+        lb = np.broadcast_to(_eval(self.lb, t, args), (m,)).astype(float)
+        ub = np.broadcast_to(_eval(self.ub, t, args), (m,)).astype(float)
+        if np.any(np.isnan(lb)) or np.any(np.isnan(ub)):
+            raise ProblemError(f"Relay bounds at t = {t} are NaN: lb = {lb}, ub = {ub}")
         if np.any(lb > ub):
             raise ProblemError(f"Relay bounds at t = {t} violate lb <= ub: lb = {lb}, ub = {ub}")
         return LawArrays(-np.ones(m), lb, ub, lb.copy(), ub.copy())
 
-    def arrays_on(self, m: int, times: np.ndarray) -> LawArrays:
+    def arrays_on(self, m: int, times: np.ndarray, args=None) -> LawArrays:
         self._check_size(m)
         times = np.asarray(times, dtype=float)
 
         def table(bound):
             if callable(bound):
-                vals = np.asarray([bound(t) for t in times.tolist()], dtype=float)
+                calls = (bound(t) for t in times.tolist()) if args is None else (bound(t, args) for t in times.tolist())
+                vals = np.asarray(list(calls), dtype=float)
                 vals = vals.reshape(times.size, -1)
             else:
                 vals = np.broadcast_to(np.asarray(bound, dtype=float), (m,))
             return np.ascontiguousarray(np.broadcast_to(vals, (times.size, m)), dtype=float)
 
         lb, ub = table(self.lb), table(self.ub)
+        if np.any(np.isnan(lb)) or np.any(np.isnan(ub)):
+            k = int(np.argmax(np.any(np.isnan(lb) | np.isnan(ub), axis=1)))
+            raise ProblemError(f"Relay bounds at t = {times[k]} are NaN: lb = {lb[k]}, ub = {ub[k]}")
         if np.any(lb > ub):
             k = int(np.argmax(np.any(lb > ub, axis=1)))
             raise ProblemError(f"Relay bounds at t = {times[k]} violate lb <= ub: lb = {lb[k]}, ub = {ub[k]}")
@@ -200,9 +211,9 @@ class Relay(Law):
         eps = _check_eps(eps)
         law = self
 
-        def phi(y, t: float = 0.0):
+        def phi(y, t: float = 0.0, args=None):
             y = np.asarray(y, dtype=float)
-            lb, ub = _eval(law.lb, t), _eval(law.ub, t)
+            lb, ub = _eval(law.lb, t, args), _eval(law.ub, t, args)
             if not (np.all(np.isfinite(lb)) and np.all(np.isfinite(ub))):
                 raise ProblemError("regularized() needs finite Relay bounds")
             return lb + (ub - lb) * (1.0 + sat(y / eps)) / 2.0
@@ -224,14 +235,14 @@ def Sign() -> Relay:
 class Complementarity(Law):
     """Complementarity ``0 ≤ y ⊥ λ ≥ 0`` (unilateral contact, ideal diode)."""
 
-    def arrays(self, m: int, t: float = 0.0) -> LawArrays:
+    def arrays(self, m: int, t: float = 0.0, args=None) -> LawArrays:
         zero, inf = np.zeros(m), np.full(m, np.inf)
         return LawArrays(np.ones(m), zero, inf, zero.copy(), inf.copy())
 
     def regularized(self, eps: float) -> Callable[[np.ndarray], np.ndarray]:
         """Penalty ``λ = max(0, −y)/ε``: tends to the complementarity law as ``ε → 0``."""
         eps = _check_eps(eps)
-        return lambda y, t=0.0: np.maximum(0.0, -np.asarray(y, dtype=float)) / eps
+        return lambda y, t=0.0, args=None: np.maximum(0.0, -np.asarray(y, dtype=float)) / eps
 
 
 @dataclass(frozen=True)
@@ -267,7 +278,7 @@ class Stiction(Law):
                 f"Stiction needs finite lb_s <= lb_d <= ub_d <= ub_s, got dynamic={self.dynamic}, static={self.static}"
             )
 
-    def arrays(self, m: int, t: float = 0.0) -> LawArrays:
+    def arrays(self, m: int, t: float = 0.0, args=None) -> LawArrays:
         (lb_d, ub_d), (lb_s, ub_s) = self.dynamic, self.static
         f = lambda v: np.full(m, v)  # noqa: E731
         return LawArrays(-np.ones(m), f(lb_d), f(ub_d), f(lb_s), f(ub_s))
@@ -299,12 +310,12 @@ class Stack(Law):
     def is_time_dependent(self) -> bool:
         return any(l.is_time_dependent for l in self.laws)
 
-    def at(self, t: float) -> "Stack":
-        return Stack(tuple(l.at(t) for l in self.laws)) if self.is_time_dependent else self
+    def at(self, t: float, args=None) -> "Stack":
+        return Stack(tuple(l.at(t, args) for l in self.laws)) if self.is_time_dependent else self
 
-    def arrays(self, m: int, t: float = 0.0) -> LawArrays:
+    def arrays(self, m: int, t: float = 0.0, args=None) -> LawArrays:
         self._check_size(m)
-        parts = [l.arrays(l.size or 1, t) for l in self.laws]
+        parts = [l.arrays(l.size or 1, t, args) for l in self.laws]
         return LawArrays(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("sign", "lb", "ub", "static_lb", "static_ub")))
 
     def filippov(self) -> "Stack":
@@ -315,8 +326,8 @@ class Stack(Law):
         sizes = [l.size or 1 for l in self.laws]
         splits = np.cumsum(sizes)[:-1]
 
-        def phi(y, t: float = 0.0):
-            return np.concatenate([p(part, t) for p, part in zip(phis, np.split(np.asarray(y, float), splits))])
+        def phi(y, t: float = 0.0, args=None):
+            return np.concatenate([p(part, t, args) for p, part in zip(phis, np.split(np.asarray(y, float), splits))])
 
         return phi
 

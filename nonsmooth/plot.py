@@ -204,7 +204,7 @@ def multiplier(res, law_or_system, *, component: int = 0, ax=None, shade: bool =
     (component,) = _components(component, m, "component")
     fig, ax = _figure_and_ax(ax)
     def at(t):
-        arr = law.arrays(m, float(t))
+        arr = law.arrays(m, float(t), getattr(law_or_system, "args", None))
         return [arr.lb[component], arr.ub[component], arr.static_lb[component], arr.static_ub[component]]
 
     if getattr(law, "is_time_dependent", True):

@@ -6,6 +6,7 @@ every component. Per-step statistics are arrays aligned with the saved grid.
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -15,6 +16,28 @@ import numpy as np
 MODE_LOWER = -1  #: λ at its lower bound (relay: y < 0 side; complementarity: λ = 0)
 MODE_INTERIOR = 0  #: y = 0 with λ inside its set (sliding, stuck, contact)
 MODE_UPPER = 1  #: λ at its upper bound (relay: y > 0 side)
+
+
+class RunStatus(str, enum.Enum):
+    """How a simulation ended: one enum for every method (a ``str``, so ``status == "success"`` works).
+
+    Decided where it happens (the step loop, the event runner, the integrator),
+    never parsed back from a message; :attr:`SimulationResult.message` says
+    where and why.
+    """
+
+    SUCCESS = "success"  #: reached t1
+    STEP_FAILED = "step_failed"  #: a step's one-step problem has no solution, or its residual exceeds tol
+    NEWTON_FAILED = "newton_failed"  #: Newton did not converge, or its matrix was singular
+    NONFINITE = "nonfinite"  #: the state, the multiplier or a model function became NaN/inf
+    MODEL_ERROR = "model_error"  #: a model function raised or returned the wrong shape
+    ZENO = "zeno"  #: events accumulate (event-driven)
+    DEGENERATE = "degenerate"  #: both fields tangent to the surface (event-driven)
+    REPELLING = "repelling"  #: a repelling switching surface: the Filippov solution is not unique (event-driven)
+    INTEGRATION_FAILED = "integration_failed"  #: the smooth integrator failed (event-driven, regularized)
+
+    def __str__(self) -> str:
+        return self.value
 
 
 @dataclass(frozen=True)
@@ -44,7 +67,7 @@ class SimulationResult:
     newton_iterations : (N,) Newton iterations of each step (1 for linear systems)
     ambiguous : (N,) bool, the step's problem had several solutions and the mode policy chose
     success : bool
-    status : str  ("success", "step_failed", "newton_failed", "zeno", ...)
+    status : RunStatus  (a str: "success", "step_failed", "newton_failed", "nonfinite", "zeno", ...)
     message : str
     method : str
     backend : str  (the backend that solved the steps; for ``auto``, the one picked)

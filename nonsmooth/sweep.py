@@ -54,7 +54,7 @@ def final_state(problem, result):
 def run_point(problem_name: str, params: dict, simulate_options: dict, outcome: Callable):
     """One sweep point (module-level so that processes and Dask workers can unpickle it)."""
     from .registry import get_problem
-    from .simulation import simulate
+    from .methods import simulate
 
     problem = get_problem(problem_name, **params)
     try:

@@ -4,34 +4,69 @@
 
     x' = f(t, x) + G(t, x) λ,     y = g(t, x) + D λ,     λ ∈ Φ(y)
 
-:class:`LinearSystem` is the time-invariant case ``f = Ax + a``, ``G = B``,
-``g = Cx + e`` (the fast path of the engine); :class:`NonlinearSystem` takes
-callables, with optional Jacobians (central finite differences otherwise).
+:class:`LinearSystem` is the case ``f = Ax + a(t)``, ``G = B``, ``g = Cx + e(t)``
+(the fast path of the engine: ``W`` stays constant even with time-dependent
+inputs); :class:`NonlinearSystem` takes callables, with optional Jacobians
+(central finite differences otherwise).
+
+**Parameters as data** (scipy's ``solve_ivp(args=)``, diffrax's ``args``): with
+``args=p`` every callable of the system — ``f``, ``g``, ``G``, the Jacobians,
+``a``, ``e`` and time-dependent law bounds — is called with ``p`` last,
+``f(t, x, p)``, ``lb(t, p)``; without ``args``, ``f(t, x)``. The same compiled
+functions then serve every parameter value (:meth:`with_args`).
+
+Every system offers the same evaluation interface to the methods:
+``f_at(t, x)``, ``G_at``, ``g_at``, ``jac_f_at``, ``jac_g_at``, ``jac_G_at``,
+``D_matrix(m)`` and ``law_arrays(m, t)``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Callable
+from dataclasses import dataclass, field, replace
+from typing import Any, Callable
 
 import numpy as np
 
 from ._validate import as_matrix, as_vector
 from .errors import ProblemError
-from .laws import Law, as_law
+from .laws import Law, LawArrays, as_law
+
+
+def as_args(args) -> np.ndarray | None:
+    """``args`` as a 1-D float parameter vector (``None`` stays ``None``)."""
+    if args is None:
+        return None
+    return as_vector(np.atleast_1d(np.asarray(args, dtype=float)) if np.ndim(args) == 0 else args, "args")
+
+
+def call(fn: Callable, t, x, args):
+    """``fn(t, x, args)``, or ``fn(t, x)`` when ``args`` is None."""
+    return fn(t, x) if args is None else fn(t, x, args)
+
+
+def _input(value, size: int, name: str):
+    """A constant input vector, or a callable of ``t`` (``(t, p)`` with args) kept as is."""
+    if value is None:
+        return np.zeros(size)
+    if callable(value):
+        return value
+    return as_vector(value, name, size=size)
 
 
 @dataclass(frozen=True, eq=False)
 class LinearSystem:
-    """``x' = A x + a + B λ``,  ``y = C x + e + D λ``,  ``λ ∈ law(y)``.
+    """``x' = A x + a(t) + B λ``,  ``y = C x + e(t) + D λ``,  ``λ ∈ law(y)``.
 
     Parameters
     ----------
     A : (n, n), B : (n, m), C : (m, n)
     law : Law or list of Law
     D : (m, m), optional (zero)
-    a : (n,), optional (zero)
-    e : (m,), optional (zero)
+    a : (n,) or callable ``a(t) -> (n,)``, optional (zero)
+        A source or load; time-dependent inputs keep the constant one-step matrix ``W``.
+    e : (m,) or callable ``e(t) -> (m,)``, optional (zero)
+    args : (k,) array_like, optional
+        Parameters passed last to the callables ``a``, ``e`` and the law's bounds.
     """
 
     A: np.ndarray
@@ -39,8 +74,9 @@ class LinearSystem:
     C: np.ndarray
     law: Law
     D: np.ndarray | None = None
-    a: np.ndarray | None = None
-    e: np.ndarray | None = None
+    a: Any = None
+    e: Any = None
+    args: Any = None
 
     def __post_init__(self):
         A = as_matrix(self.A, "A")
@@ -57,11 +93,12 @@ class LinearSystem:
             C = C.reshape(1, -1) if m == 1 else C
         C = as_matrix(C, "C", shape=(m, n))
         D = np.zeros((m, m)) if self.D is None else as_matrix(np.atleast_2d(self.D), "D", shape=(m, m))
-        a = np.zeros(n) if self.a is None else as_vector(self.a, "a", size=n)
-        e = np.zeros(m) if self.e is None else as_vector(self.e, "e", size=m)
+        a = _input(self.a, n, "a")
+        e = _input(self.e, m, "e")
         law = as_law(self.law)
         law._check_size(m)
-        for name, val in (("A", A), ("B", B), ("C", C), ("D", D), ("a", a), ("e", e), ("law", law)):
+        for name, val in (("A", A), ("B", B), ("C", C), ("D", D), ("a", a), ("e", e), ("law", law),
+                          ("args", as_args(self.args))):
             object.__setattr__(self, name, val)
 
     @property
@@ -74,22 +111,46 @@ class LinearSystem:
 
     is_linear = True
 
-    # The callable interface shared with NonlinearSystem (used by the event-driven
-    # reference, the regularized solver and the nonlinear stepper).
+    @property
+    def has_timed_inputs(self) -> bool:
+        """Whether ``a`` or ``e`` is a function of time."""
+        return callable(self.a) or callable(self.e)
+
+    def input_a(self, t) -> np.ndarray:
+        """``a(t)``."""
+        return self._input(self.a, t, "a", self.n)
+
+    def input_e(self, t) -> np.ndarray:
+        """``e(t)``."""
+        return self._input(self.e, t, "e", self.m)
+
+    def _input(self, value, t, name, size):
+        if not callable(value):
+            return value
+        out = np.asarray(value(t) if self.args is None else value(t, self.args), dtype=float).reshape(-1)
+        if out.shape != (size,):
+            raise ProblemError(f"{name}(t) must return shape ({size},), got {out.shape} at t = {t}")
+        return out
+
+    # The evaluation interface shared with NonlinearSystem and FilippovSystem (used by every method).
     def dimensions(self, x0: np.ndarray) -> tuple[int, int]:
         """(n, m), checking that ``x0`` has length n."""
         if x0.shape != (self.n,):
             raise ProblemError(f"x0 must have length n = {self.n}, got shape {x0.shape}")
         return self.n, self.m
 
-    def f(self, t, x):
-        return self.A @ x + self.a
+    def f_at(self, t, x):
+        return self.A @ x + self.input_a(t)
 
     def G_at(self, t, x):
         return self.B
 
-    def g(self, t, x):
-        return self.C @ x + self.e
+    def g_at(self, t, x):
+        return self.C @ x + self.input_e(t)
+
+    def law_arrays(self, m: int, t: float = 0.0) -> LawArrays:
+        """The law's normal form at ``t`` (callable bounds get ``args``)."""
+        return self.law.arrays(m, t, self.args)
 
     def D_matrix(self, m: int) -> np.ndarray:
         return self.D
@@ -105,7 +166,11 @@ class LinearSystem:
         return np.zeros((self.n, self.n))
 
     def with_law(self, law: Law) -> "LinearSystem":
-        return LinearSystem(self.A, self.B, self.C, law, self.D, self.a, self.e)
+        return replace(self, law=law)
+
+    def with_args(self, args) -> "LinearSystem":
+        """The same system with other parameters (nothing is recompiled)."""
+        return replace(self, args=args)
 
 
 def fd_jacobian(fun: Callable, t: float, x: np.ndarray, *args) -> np.ndarray:
@@ -136,7 +201,7 @@ class NonlinearSystem:
 
     Parameters
     ----------
-    f : callable ``f(t, x) -> (n,)``
+    f : callable ``f(t, x) -> (n,)`` (``f(t, x, p)`` with ``args``)
     G : callable ``G(t, x) -> (n, m)`` or a constant (n, m) array
     g : callable ``g(t, x) -> (m,)``
     law : Law or list of Law
@@ -144,6 +209,15 @@ class NonlinearSystem:
     jac_f, jac_g : callables ``(t, x) -> (n, n)``, ``(m, n)``, optional
         Finite differences when omitted.
     name : str, optional
+    args : (k,) array_like, optional
+        Parameters ``p`` passed last to every callable (``f(t, x, p)``, ``lb(t, p)``).
+
+    Notes
+    -----
+    When ``f``, ``g`` (and the given Jacobians and ``G``) are numba functions
+    (``@numba.njit`` at module level, as in the registered problems), the
+    time-stepping runs them inside its compiled loop, compiled once per machine;
+    plain Python functions run the numpy loop.
     """
 
     f: Callable
@@ -154,12 +228,17 @@ class NonlinearSystem:
     jac_f: Callable | None = None
     jac_g: Callable | None = None
     name: str = ""
+    args: Any = None
     _G_const: np.ndarray | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self):
         for nm in ("f", "g"):
             if not callable(getattr(self, nm)):
                 raise ProblemError(f"{nm} must be a callable (t, x) -> array")
+        for nm in ("jac_f", "jac_g"):
+            if getattr(self, nm) is not None and not callable(getattr(self, nm)):
+                raise ProblemError(f"{nm} must be a callable (t, x) -> array, or None")
+        object.__setattr__(self, "args", as_args(self.args))
         if not callable(self.G):
             object.__setattr__(self, "_G_const", as_matrix(np.atleast_2d(self.G), "G"))
         object.__setattr__(self, "law", as_law(self.law))
@@ -171,10 +250,10 @@ class NonlinearSystem:
     def dimensions(self, x0: np.ndarray) -> tuple[int, int]:
         """(n, m), checking that f, G, g return consistent shapes at ``x0``."""
         n = x0.size
-        fx = np.asarray(self.f(0.0, x0), dtype=float)
+        fx = np.asarray(self._call("f", self.f, 0.0, x0), dtype=float)
         if fx.shape != (n,):
             raise ProblemError(f"f(t, x) must return shape ({n},) for x of length {n}, got {fx.shape}")
-        gx = np.atleast_1d(np.asarray(self.g(0.0, x0), dtype=float))
+        gx = np.atleast_1d(np.asarray(self._call("g", self.g, 0.0, x0), dtype=float))
         m = gx.size
         Gx = self.G_at(0.0, x0)
         if Gx.shape != (n, m):
@@ -184,22 +263,44 @@ class NonlinearSystem:
         self.law._check_size(m)
         return n, m
 
+    def _call(self, name: str, fn: Callable, t, x):
+        """``fn(t, x[, p])``; an exception inside it names the function and the time."""
+        try:
+            return call(fn, t, x, self.args)
+        except ProblemError:
+            raise
+        except Exception as exc:
+            sig = "(t, x, p)" if self.args is not None else "(t, x)"
+            raise ProblemError(f"{name}{sig} raised {type(exc).__name__} at t = {float(t):.6g}: {exc}") from exc
+
+    def f_at(self, t, x) -> np.ndarray:
+        return np.asarray(self._call("f", self.f, t, x), dtype=float)
+
+    def g_at(self, t, x) -> np.ndarray:
+        return np.atleast_1d(np.asarray(self._call("g", self.g, t, x), dtype=float))
+
     def G_at(self, t, x) -> np.ndarray:
         if self._G_const is not None:
             return self._G_const
-        Gx = np.asarray(self.G(t, x), dtype=float)
+        Gx = np.asarray(self._call("G", self.G, t, x), dtype=float)
         return Gx.reshape(Gx.shape[0], -1) if Gx.ndim == 1 else Gx
 
     def D_matrix(self, m: int) -> np.ndarray:
         return np.zeros((m, m)) if self.D is None else self.D
 
+    def law_arrays(self, m: int, t: float = 0.0) -> LawArrays:
+        """The law's normal form at ``t`` (callable bounds get ``args``)."""
+        return self.law.arrays(m, t, self.args)
+
     def jac_f_at(self, t, x) -> np.ndarray:
-        return np.asarray(self.jac_f(t, x), float) if self.jac_f is not None else _fd_jacobian(self.f, t, x)
+        if self.jac_f is not None:
+            return np.asarray(self._call("jac_f", self.jac_f, t, x), float)
+        return _fd_jacobian(self.f_at, t, x)
 
     def jac_g_at(self, t, x) -> np.ndarray:
         if self.jac_g is not None:
-            return np.atleast_2d(np.asarray(self.jac_g(t, x), float))
-        return _fd_jacobian(lambda tt, xx: np.atleast_1d(self.g(tt, xx)), t, x)
+            return np.atleast_2d(np.asarray(self._call("jac_g", self.jac_g, t, x), float))
+        return _fd_jacobian(self.g_at, t, x)
 
     def jac_G_at(self, t, x, lam) -> np.ndarray:
         """``∂(G(t,x)λ)/∂x`` by finite differences (zero for a constant ``G``)."""
@@ -208,5 +309,8 @@ class NonlinearSystem:
         return _fd_jacobian(lambda tt, xx: self.G_at(tt, xx) @ lam, t, x)
 
     def with_law(self, law: Law) -> "NonlinearSystem":
-        return NonlinearSystem(self.f, self.G if self._G_const is None else self._G_const, self.g, law,
-                               self.D, self.jac_f, self.jac_g, self.name)
+        return replace(self, G=self.G if self._G_const is None else self._G_const, law=law)
+
+    def with_args(self, args) -> "NonlinearSystem":
+        """The same system with other parameters (nothing is recompiled)."""
+        return replace(self, G=self.G if self._G_const is None else self._G_const, args=args)

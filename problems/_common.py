@@ -6,7 +6,7 @@ import numpy as np
 
 from nonsmooth._validate import as_vector, positive
 from nonsmooth.errors import ProblemError
-from nonsmooth.simulation import check_t_span
+from nonsmooth._validate import check_t_span
 
 __all__ = ["initial_state", "time_span", "positive", "nonnegative", "real"]
 

@@ -169,7 +169,7 @@ def test_lemke_box_reduction_with_finite_bounds_is_relay_to_lcp():
 
 
 def test_lemke_kernel_api():
-    """The signatures the time-stepping engine calls from its own numba loop (nonsmooth.kernels)."""
+    """The signatures the time-stepping engine calls from its own numba loop (nonsmooth.methods.kernels)."""
     from nonsmooth.backends.lemke import compiled_lemke, compiled_lemke_box, lemke_box_kernel, lemke_kernel
 
     M, q = np.array([[2.0, 1.0], [1.0, 2.0]]), np.array([-3.0, -3.0])

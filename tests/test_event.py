@@ -13,7 +13,7 @@ import pytest
 from scipy.optimize import brentq
 
 import nonsmooth as ns
-from nonsmooth.event import simulate_event
+from nonsmooth.methods.event import simulate_event
 from nonsmooth.filippov import FilippovSystem
 from nonsmooth.results import MODE_INTERIOR, MODE_LOWER, MODE_UPPER
 

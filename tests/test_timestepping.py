@@ -149,7 +149,7 @@ def _backend_or_skip(name, problem):
 def test_every_accepting_backend_gives_the_same_trajectory(name):
     system = two_relays()
     h = 1e-2
-    step = ns.timestepping.LTIStep.build(system, h, 1.0)
+    step = ns.methods.stepping.LTIStep.build(system, h, 1.0)
     la = system.law.arrays(2)
     _backend_or_skip(name, ns.BoxVI.from_arrays(la.sign[:, None] * step.W, np.zeros(2), la.lb, la.ub))
     ref = ns.simulate(system, TWO_X0, (0.0, 8.0), h=h, backend="lemke", compiled=False)

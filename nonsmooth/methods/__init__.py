@@ -8,14 +8,14 @@ from typing import Any
 
 import numpy as np
 
-from ._validate import as_vector
-from .errors import ProblemError
+from .._validate import as_vector, check_t_span
+from ..errors import ProblemError
 
 METHODS = ("timestepping", "event", "regularized")
 
 
 def _unpack(system_or_problem, x0, t_span):
-    from .registry import Problem
+    from ..registry import Problem
 
     if isinstance(system_or_problem, Problem):
         p = system_or_problem
@@ -23,16 +23,6 @@ def _unpack(system_or_problem, x0, t_span):
     if x0 is None or t_span is None:
         raise ProblemError("simulate(system, x0, t_span, ...) needs x0 and t_span (or pass a registered Problem)")
     return system_or_problem, x0, t_span
-
-
-def check_t_span(t_span) -> tuple[float, float]:
-    try:
-        t0, t1 = (float(v) for v in t_span)
-    except (TypeError, ValueError):
-        raise ProblemError(f"t_span must be a pair (t0, t1) of numbers, got {t_span!r}") from None
-    if not (np.isfinite(t0) and np.isfinite(t1)) or t1 <= t0:
-        raise ProblemError(f"t_span must satisfy t0 < t1 (finite), got {t_span!r}")
-    return t0, t1
 
 
 def simulate(system, x0=None, t_span=None, *, method: str = "timestepping", **options: Any):
@@ -48,7 +38,7 @@ def simulate(system, x0=None, t_span=None, *, method: str = "timestepping", **op
     method : {"timestepping", "event", "regularized"}
         ``timestepping``: implicit θ-method, one one-step problem per step
         (options ``h``, ``theta``, ``backend``, ...; see
-        :func:`nonsmooth.timestepping.simulate_timestepping`).
+        :func:`nonsmooth.methods.timestepping.simulate_timestepping`).
         ``event``: event-driven Filippov/GLY reference (``rtol``, ``atol`` required).
         ``regularized``: Aizerman–Pyatnitskiy, the law replaced by ``law.regularized(eps)``
         and a stiff scipy integrator (``eps``, ``rtol``, ``atol`` required).

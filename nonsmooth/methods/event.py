@@ -71,9 +71,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validate import as_vector, positive
-from .errors import ProblemError, SolverError
-from .results import MODE_INTERIOR, MODE_LOWER, MODE_UPPER, Event, SimulationResult
+from .._validate import as_vector, positive
+from ..errors import ProblemError, SolverError
+from ..results import MODE_INTERIOR, MODE_LOWER, MODE_UPPER, Event, SimulationResult
 
 #: scipy integrators usable for the arcs (``solve_ivp`` names).
 INTEGRATORS = ("DOP853", "Radau", "RK45", "BDF", "LSODA")
@@ -98,13 +98,13 @@ class _Model:
         self.time_dependent = bool(getattr(self.law, "is_time_dependent", False))
         # g_t by central differences unless g is known not to depend on t.
         self.has_g_t = not getattr(system, "is_linear", False)
-        from .filippov import FilippovSystem
+        from ..filippov import FilippovSystem
 
         self.sides = (system.F1, system.F2) if isinstance(system, FilippovSystem) else None
         self._const = None if self.time_dependent else self._eval_bounds(0.0)
 
     def _eval_bounds(self, t: float) -> tuple[float, float, float, float]:
-        arr = self.law.arrays(1, t)
+        arr = self.system.law_arrays(1, t)
         if arr.sign[0] > 0:
             raise ProblemError(
                 "the event-driven reference supports relay-type laws (Relay, Sign, Stiction); "
@@ -120,14 +120,14 @@ class _Model:
         return self._const if self._const is not None else self._eval_bounds(t)
 
     def y(self, t, x) -> float:
-        return float(np.asarray(self.system.g(t, x), dtype=float).reshape(-1)[0])
+        return float(np.asarray(self.system.g_at(t, x), dtype=float).reshape(-1)[0])
 
     def grad(self, t, x) -> np.ndarray:
         return np.asarray(self.system.jac_g_at(t, x), dtype=float).reshape(-1)
 
     def parts(self, t, x):
         """``f, G (as a vector), ∇g, a = g_t + ∇g·f, b = ∇g·G``."""
-        f = np.asarray(self.system.f(t, x), dtype=float)
+        f = np.asarray(self.system.f_at(t, x), dtype=float)
         G = np.asarray(self.system.G_at(t, x), dtype=float).reshape(-1)
         dg = self.grad(t, x)
         a, b = float(dg @ f), float(dg @ G)
@@ -155,7 +155,7 @@ class _Model:
                 return np.asarray(self.sides[0 if mode == MODE_UPPER else 1](t, x), dtype=float)
             lb, ub, _, _ = self.bounds(t)
             G = np.asarray(self.system.G_at(t, x), dtype=float).reshape(-1)
-            return np.asarray(self.system.f(t, x), dtype=float) + G * (ub if mode == MODE_UPPER else lb)
+            return np.asarray(self.system.f_at(t, x), dtype=float) + G * (ub if mode == MODE_UPPER else lb)
         f, G, dg, a, b = self.parts(t, x)
         out = f + G * (-a / b)
         if drift:
@@ -593,7 +593,7 @@ def simulate_event(
         raise ProblemError(f"rtol must be at least 100·eps ≈ {100 * _EPS:.1e} (scipy's limit), got {rtol}")
     if integrator not in INTEGRATORS:
         raise ProblemError(f"integrator must be one of {', '.join(INTEGRATORS)}; got {integrator!r}")
-    for name in ("f", "G_at", "g", "jac_g_at", "law", "dimensions"):
+    for name in ("f_at", "G_at", "g_at", "jac_g_at", "law", "dimensions"):
         if not hasattr(system, name):
             raise ProblemError(f"system must be a LinearSystem, NonlinearSystem or FilippovSystem, got {type(system).__name__}")
     x0 = as_vector(x0, "x0")
@@ -617,7 +617,7 @@ def simulate_event(
         raise ProblemError(f"drift_rate must be a number >= 0, got {drift_rate!r}") from None
     if not (np.isfinite(drift_rate) and drift_rate >= 0):
         raise ProblemError(f"drift_rate must be a finite number >= 0, got {drift_rate}")
-    from .simulation import check_t_span
+    from . import check_t_span
 
     t0, t1 = check_t_span(t_span)
     bps = sorted(float(b) for b in as_vector(breakpoints, "breakpoints") if t0 < b < t1) if len(breakpoints) else []

@@ -18,9 +18,9 @@ import time
 
 import numpy as np
 
-from ._validate import positive
-from .errors import ProblemError
-from .results import MODE_INTERIOR, MODE_LOWER, MODE_UPPER, SimulationResult
+from .._validate import positive
+from ..errors import ProblemError
+from ..results import MODE_INTERIOR, MODE_LOWER, MODE_UPPER, SimulationResult
 
 STIFF_METHODS = ("Radau", "BDF", "LSODA")
 
@@ -56,14 +56,14 @@ def simulate_regularized(system, x0, t_span, *, eps: float, rtol: float, atol: f
     phi = system.law.regularized(eps)
 
     def rhs(t, x):
-        y = np.atleast_1d(system.g(t, x))
-        return system.f(t, x) + system.G_at(t, x) @ phi(y, t)
+        y = np.atleast_1d(system.g_at(t, x))
+        return system.f_at(t, x) + system.G_at(t, x) @ phi(y, t, getattr(system, "args", None))
 
     wall = time.perf_counter()
     sol = solve_ivp(rhs, t_span, x0, method=solver, rtol=rtol, atol=atol, t_eval=t_eval, max_step=max_step)
     wall = time.perf_counter() - wall
     x = sol.y.T
-    y = np.array([np.atleast_1d(system.g(t, xi)) for t, xi in zip(sol.t, x)]).reshape(len(sol.t), m)
+    y = np.array([np.atleast_1d(system.g_at(t, xi)) for t, xi in zip(sol.t, x)]).reshape(len(sol.t), m)
     lam = np.array([phi(yi, t) for t, yi in zip(sol.t, y)]).reshape(len(sol.t), m)
     mode = np.where(y > eps, MODE_UPPER, np.where(y < -eps, MODE_LOWER, MODE_INTERIOR)).astype(np.int8)
     N = sol.t.size

@@ -1,0 +1,484 @@
+r"""The compiled step core: one loop skeleton for every system, specialised per model, cached per machine.
+
+One step (Siconos' ``computeFreeState(); computeOneStepNSProblem(); update()``,
+diffrax's ``loop`` over a named state)::
+
+    provider:  (t_k, t_{k+1}, x_k, x^i, λ^i)  →  x_free, H, M = diag(s) W, q = diag(s) q_step
+    solve:     λ ∈ Φ(q_step + W λ)            (kernels.solve_step: closed form / previous mode / Lemke)
+    update:    x^{i+1} = x_free + H λ
+
+repeated until Newton converges (once for LTI systems), then the finiteness
+checks, the residual check and the recording — in one place, :func:`run`.
+
+Providers:
+
+* **LTI** (:func:`lti_linearise`): ``x_free = P x_k + c_k``, ``H = h S B``,
+  ``W = h C S B + D`` with ``S = (I − hθA)⁻¹`` precomputed (constant ``W``);
+  ``c_k = h S (θ a(t_{k+1}) + (1 − θ) a(t_k))`` and ``e(t_{k+1})`` from the
+  chunk's input tables when the inputs depend on time.
+* **Nonlinear** (:func:`newton_linearise`): at the iterate ``x^i``,
+  ``J = I − hθ ∂f/∂x − h ∂(Gλ^i)/∂x``, ``r = x^i − x_k − h(θ f(t_{k+1}, x^i) + (1−θ) f(t_k, x_k))``,
+  ``x_free = x^i − J⁻¹ r``, ``H = h J⁻¹ G``, and ``g`` linearised at ``x^i``:
+  ``q_step = g(x^i) + ∂g/∂x (x_free − x^i)``, ``W = ∂g/∂x H + D``.
+
+**Specialisation and caching.** The model's functions (``f``, ``g``, their
+Jacobians, ``G``) are not arguments of the loop — numba recompiles a function
+for every function-valued argument it is given and cannot cache the result.
+They are *globals* of a copy of this module's functions: :func:`specialise`
+makes new function objects from the same code with a globals dict in which the
+slot names (``USER_F``, …) are bound to the model's numba functions, gives
+them a qualified name carrying a hash of the model's source files, and
+compiles them with ``cache=True``. numba's cache then keys the machine code on
+that name, the signature and this file's timestamp: the first process on a
+machine compiles (seconds), every later one loads. Parameters ``p`` are data
+(an array argument), so a new parameter value never compiles anything.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import inspect
+import sys
+import time
+import types
+from collections import namedtuple
+
+import numba
+import numpy as np
+
+from ..results import MODE_INTERIOR
+from . import kernels
+from .kernels import branch_residual, gauss_solve, solve_step
+
+# -- named state (numba types them as named tuples; defined here so cached code can refer to them) ------
+
+#: ``t_k = t0 + k h`` for ``k < n_steps``, ``t_{n_steps} = t1``.
+StepGrid = namedtuple("StepGrid", "t0 h t1 n_steps")
+#: θ, the residual tolerance, the Newton tolerance and iteration cap (1 for LTI and ``newton="once"``).
+StepOptions = namedtuple("StepOptions", "theta tol newton_tol max_newton")
+#: Law bounds per step row (``(R, m)``, ``R = 1`` when constant) and the LTI inputs ``a`` (at ``t_k``,
+#: ``(R + 1, n)``) and ``e`` (at ``t_{k+1}``, ``(R, m)``), empty when constant.
+Tables = namedtuple("Tables", "lb ub slb sub a e")
+#: The state carried across steps and chunks: ``x``, ``λ``, the mode, and counters
+#: ``[saved position, mode known, previous-mode guesses held, Lemke calls]``.
+Carry = namedtuple("Carry", "x lam mode counters")
+#: The saved steps (``idx``: step indices) and the arrays they go to.
+Record = namedtuple("Record", "idx x lam y mode residual iterations newton ambiguous")
+#: LTI step matrices for the step size ``h`` and for the last (shortened) step.
+LTIData = namedtuple("LTIData", "P c0 Bh Ms Sh Pl c0l Bhl Msl Shl C D e sign")
+#: Nonlinear model data: constant ``G`` (``(0, 0)`` when ``G`` is a function), ``D``, the law's signs.
+NonlinearData = namedtuple("NonlinearData", "G D sign")
+
+COUNT_POS, COUNT_HAVE_MODE, COUNT_GUESS_HELD, COUNT_LEMKE = 0, 1, 2, 3
+
+#: Outcome codes of :func:`run` (mirrored by :class:`nonsmooth.methods.outcome.StepStatus`).
+OK, NO_SOLUTION, RESIDUAL, SINGULAR, NEWTON, NONFINITE_STATE, NONFINITE_MODEL = 0, 1, 2, 3, 4, 5, 6
+
+# Slots: bound per model by :func:`specialise` (placeholders here, never called as such).
+USER_F = USER_JAC_F = USER_G = USER_JAC_G = USER_GMAT = None
+F = JAC_F = GOUT = JAC_G = GMAT = GLAM = JAC_GLAM = FD_TARGET = LINEARISE = BEGIN = OUTPUT = None
+HAS_ARGS = LINEAR = CONSTANT_G = False
+
+
+# -- the skeleton ------------------------------------------------------------------------------------
+
+
+def run(k0, k1, grid, opts, data, p, tab, carry, rec):
+    """Steps ``k0 ≤ k < k1``; returns ``(code, step)`` (``code == OK`` and ``step = k1`` when all succeeded)."""
+    x, lam, mode, counters = carry
+    n = x.shape[0]
+    m = lam.shape[0]
+    xi = np.empty(n)
+    lam_i = np.empty(m)
+    mode_i = np.empty(m, dtype=np.int8)
+    explicit = np.zeros(n)
+    y = np.empty(m)
+    x_free = np.empty(n)
+    qs = np.empty(m)
+    H_work = np.empty((n, m))
+    M_work = np.empty((m, m))
+    S = rec.idx.shape[0]
+    rows = tab.lb.shape[0]
+    for k in range(k0, k1):
+        tk = grid.t0 + k * grid.h
+        tk1 = grid.t1 if k == grid.n_steps - 1 else grid.t0 + (k + 1) * grid.h
+        hk = tk1 - tk
+        r = k - k0 if rows > 1 else 0
+        BEGIN(tk, hk, x, p, data, opts, explicit)
+        for i in range(n):
+            xi[i] = x[i]
+        for i in range(m):
+            lam_i[i] = lam[i]
+            mode_i[i] = mode[i]
+        converged = False
+        total = 0
+        amb = False
+        res = 0.0
+        it = 0
+        while it < opts.max_newton:
+            it += 1
+            code, H, Ms = LINEARISE(tk, tk1, hk, k == grid.n_steps - 1, k - k0, x, xi, lam_i, explicit, p, data,
+                                    tab, opts, x_free, qs, H_work, M_work)
+            if code != OK:
+                return code, k
+            first = counters[COUNT_HAVE_MODE] == 0
+            solved, amb, iters = solve_step(Ms, qs, tab.lb, tab.ub, tab.slb, tab.sub, r, lam_i, mode_i, first,
+                                            counters)
+            counters[COUNT_HAVE_MODE] = 1
+            total += iters
+            if not solved:
+                return NO_SOLUTION, k
+            res = branch_residual(Ms, qs, lam_i, tab.lb, tab.ub, tab.slb, tab.sub, r)
+            if not res <= opts.tol:
+                return RESIDUAL, k
+            dx = 0.0
+            xmax = 0.0
+            for i in range(n):
+                acc = x_free[i]
+                for j in range(m):
+                    acc += H[i, j] * lam_i[j]
+                dx = max(dx, abs(acc - xi[i]))
+                xmax = max(xmax, abs(acc))
+                xi[i] = acc
+            if not np.isfinite(xmax):
+                return NONFINITE_STATE, k
+            if LINEAR or opts.max_newton == 1 or dx <= opts.newton_tol * (1.0 + xmax):
+                converged = True
+                break
+        if not converged:
+            return NEWTON, k
+        for i in range(n):
+            x[i] = xi[i]
+        for i in range(m):
+            lam[i] = lam_i[i]
+            mode[i] = mode_i[i]
+        pos = counters[COUNT_POS]
+        if pos < S and rec.idx[pos] == k + 1:
+            OUTPUT(tk1, k - k0, x, lam, p, data, tab, y)
+            rec.x[pos, :] = x
+            rec.lam[pos, :] = lam
+            rec.y[pos, :] = y
+            for i in range(m):
+                rec.mode[pos, i] = mode[i]
+            rec.residual[pos] = res
+            rec.iterations[pos] = total
+            rec.newton[pos] = it
+            rec.ambiguous[pos] = amb
+            counters[COUNT_POS] = pos + 1
+    return OK, k1
+
+
+# -- LTI provider --------------------------------------------------------------------------------------
+
+
+def lti_begin(tk, hk, x, p, data, opts, explicit):
+    """Nothing to do before an LTI step (the explicit part is inside ``P``)."""
+
+
+def lti_linearise(tk, tk1, hk, last, r, x, xi, lam_i, explicit, p, data, tab, opts, x_free, qs, H_work, M_work):
+    """``x_free = P x_k + c_k``, ``q = diag(s)(C x_free + e)`` into the work arrays; ``H = h S B``, ``M = diag(s) W``
+    are the precomputed (constant) ones."""
+    P = data.Pl if last else data.P
+    c0 = data.c0l if last else data.c0
+    Sh = data.Shl if last else data.Sh
+    n = x.shape[0]
+    m = data.C.shape[0]
+    theta = opts.theta
+    timed_a = tab.a.shape[0] > 0
+    for i in range(n):
+        acc = 0.0
+        if timed_a:
+            for j in range(n):
+                acc += Sh[i, j] * (theta * tab.a[r + 1, j] + (1.0 - theta) * tab.a[r, j])
+        else:
+            acc = c0[i]
+        for j in range(n):
+            acc += P[i, j] * x[j]
+        x_free[i] = acc
+    timed_e = tab.e.shape[0] > 0
+    for i in range(m):
+        acc = tab.e[r, i] if timed_e else data.e[i]
+        for j in range(n):
+            acc += data.C[i, j] * x_free[j]
+        qs[i] = data.sign[i] * acc
+    return OK, (data.Bhl if last else data.Bh), (data.Msl if last else data.Ms)
+
+
+def lti_output(tk1, r, x, lam, p, data, tab, y):
+    """``y = C x + e + D λ``."""
+    m = y.shape[0]
+    timed_e = tab.e.shape[0] > 0
+    for i in range(m):
+        acc = tab.e[r, i] if timed_e else data.e[i]
+        for j in range(x.shape[0]):
+            acc += data.C[i, j] * x[j]
+        for j in range(m):
+            acc += data.D[i, j] * lam[j]
+        y[i] = acc
+
+
+# -- nonlinear provider (Newton) -----------------------------------------------------------------------
+
+
+def newton_begin(tk, hk, x, p, data, opts, explicit):
+    """``explicit = (1 − θ) f(t_k, x_k)`` (kept through the step's Newton iterations)."""
+    if opts.theta != 1.0:
+        fk = F(tk, x, explicit, p, data)
+        for i in range(x.shape[0]):
+            explicit[i] = (1.0 - opts.theta) * fk[i]
+
+
+def newton_linearise(tk, tk1, hk, last, r, x, xi, lam_i, explicit, p, data, tab, opts, x_free, qs, H, Ms):
+    """The step linearised at the iterate ``x^i`` (see the module docstring); code ``SINGULAR`` or
+    ``NONFINITE_MODEL`` when ``J`` is singular or a model function returned NaN/inf."""
+    n = x.shape[0]
+    m = lam_i.shape[0]
+    fx = F(tk1, xi, lam_i, p, data)
+    Jf = JAC_F(tk1, xi, lam_i, p, data)
+    Gx = GMAT(tk1, xi, lam_i, p, data)
+    gv = GOUT(tk1, xi, lam_i, p, data)
+    gx = JAC_G(tk1, xi, lam_i, p, data)
+    J = np.empty((n, n))
+    rhs = np.empty((n, m + 1))
+    finite = True
+    for i in range(n):
+        for j in range(n):
+            J[i, j] = (1.0 if i == j else 0.0) - hk * opts.theta * Jf[i, j]
+        rhs[i, 0] = xi[i] - x[i] - hk * (opts.theta * fx[i] + explicit[i])
+        for j in range(m):
+            rhs[i, j + 1] = hk * Gx[i, j]
+    if not CONSTANT_G:
+        JG = JAC_GLAM(tk1, xi, lam_i, p, data)
+        for i in range(n):
+            for j in range(n):
+                J[i, j] -= hk * JG[i, j]
+    for i in range(n):
+        finite = finite and np.isfinite(rhs[i, 0])
+    for i in range(m):
+        finite = finite and np.isfinite(gv[i])
+        for j in range(n):
+            finite = finite and np.isfinite(gx[i, j])
+    if not finite:
+        return NONFINITE_MODEL, H, Ms
+    sol, regular = gauss_solve(J, rhs)
+    if not regular:
+        return SINGULAR, H, Ms
+    for i in range(n):
+        x_free[i] = xi[i] - sol[i, 0]
+        for j in range(m):
+            H[i, j] = sol[i, j + 1]
+    for i in range(m):
+        acc = gv[i]
+        for j in range(n):
+            acc += gx[i, j] * (x_free[j] - xi[j])
+        qs[i] = data.sign[i] * acc
+        for j in range(m):
+            acc = data.D[i, j]
+            for k in range(n):
+                acc += gx[i, k] * H[k, j]
+            Ms[i, j] = data.sign[i] * acc
+    return OK, H, Ms
+
+
+def newton_output(tk1, r, x, lam, p, data, tab, y):
+    """``y = g(t, x) + D λ``."""
+    gv = GOUT(tk1, x, lam, p, data)
+    m = y.shape[0]
+    for i in range(m):
+        acc = gv[i]
+        for j in range(m):
+            acc += data.D[i, j] * lam[j]
+        y[i] = acc
+
+
+# -- slot adapters: every model function is called as (t, x, λ, p, data) inside the loop ---------------
+
+
+def f_user(t, x, lam, p, data):
+    """The user's ``f(t, x, p)`` (or ``f(t, x)`` without ``args``)."""
+    if HAS_ARGS:
+        return USER_F(t, x, p)
+    return USER_F(t, x)
+
+
+def jac_f_user(t, x, lam, p, data):
+    """The user's ``jac_f``."""
+    if HAS_ARGS:
+        return USER_JAC_F(t, x, p)
+    return USER_JAC_F(t, x)
+
+
+def g_user(t, x, lam, p, data):
+    """The user's ``g``."""
+    if HAS_ARGS:
+        return USER_G(t, x, p)
+    return USER_G(t, x)
+
+
+def jac_g_user(t, x, lam, p, data):
+    """The user's ``jac_g``."""
+    if HAS_ARGS:
+        return USER_JAC_G(t, x, p)
+    return USER_JAC_G(t, x)
+
+
+def gmat_user(t, x, lam, p, data):
+    """The user's ``G(t, x[, p])``."""
+    if HAS_ARGS:
+        return USER_GMAT(t, x, p)
+    return USER_GMAT(t, x)
+
+
+def gmat_constant(t, x, lam, p, data):
+    """A constant ``G`` (held in the model data)."""
+    return data.G
+
+
+def glam(t, x, lam, p, data):
+    """``G(t, x) λ``: the finite-difference target of ``∂(Gλ)/∂x``."""
+    Gx = GMAT(t, x, lam, p, data)
+    out = np.zeros(Gx.shape[0])
+    for i in range(Gx.shape[0]):
+        for j in range(Gx.shape[1]):
+            out[i] += Gx[i, j] * lam[j]
+    return out
+
+
+def fd_jacobian(t, x, lam, p, data):
+    """Central differences of ``FD_TARGET`` in ``x``, step ``6e-6 max(1, |x_j|)`` (as the numpy path)."""
+    f0 = FD_TARGET(t, x, lam, p, data)
+    out = np.empty((f0.shape[0], x.shape[0]))
+    xp = x.copy()
+    for j in range(x.shape[0]):
+        step = 6e-6 * max(1.0, abs(x[j]))
+        xp[j] = x[j] + step
+        fp = FD_TARGET(t, xp, lam, p, data)
+        xp[j] = x[j] - step
+        fm = FD_TARGET(t, xp, lam, p, data)
+        xp[j] = x[j]
+        for i in range(f0.shape[0]):
+            out[i, j] = (fp[i] - fm[i]) / (2.0 * step)
+    return out
+
+
+def tabulate_bounds(times, p, lb, ub):
+    """``lb[k, :] = USER_LB(times[k][, p])``, same for ``ub`` (a Relay's time-dependent bounds)."""
+    for k in range(times.shape[0]):
+        if HAS_ARGS:
+            lo = USER_LB(times[k], p)
+            hi = USER_UB(times[k], p)
+        else:
+            lo = USER_LB(times[k])
+            hi = USER_UB(times[k])
+        for i in range(lb.shape[1]):
+            lb[k, i] = lo
+            ub[k, i] = hi
+
+
+USER_LB = USER_UB = None
+
+# -- specialisation ------------------------------------------------------------------------------------
+
+#: Source files whose change must invalidate every specialised loop (numba tracks only the file of
+#: the function it caches, not the functions it calls).
+_OWN_SOURCES = (__file__, kernels.__file__, sys.modules[kernels._lemke_box.py_func.__module__].__file__)
+_SPECIALISED: dict = {}
+#: Providers inlined into the loop (numba IR inlining lets it drop the per-call reference counting).
+_INLINE = ("BEGIN", "LINEARISE", "OUTPUT")
+#: Seconds spent specialising (compiling, or loading from numba's cache) in this process.
+compile_time = 0.0
+
+
+def _source_key(fn) -> tuple[str, bool]:
+    """(text identifying ``fn``'s code, whether it can key a cache): its whole source file when it has one."""
+    py = getattr(fn, "py_func", fn)
+    cells = tuple(repr(c.cell_contents) for c in (py.__closure__ or ()))  # numba freezes closure values
+    try:
+        path = inspect.getsourcefile(py)
+        with open(path, "rb") as fh:
+            text = fh.read().decode("utf-8", "replace")
+        return f"{py.__module__}:{py.__qualname__}:{cells}\n{text}", True
+    except (TypeError, OSError):
+        return f"{py.__module__}:{py.__qualname__}:{id(py)}", False
+
+
+def _as_numba(fn, what: str):
+    """``fn`` as a numba dispatcher (``numba.njit(fn)`` for a plain Python function)."""
+    if isinstance(fn, numba.core.registry.CPUDispatcher):
+        return fn
+    if not callable(fn):
+        raise TypeError(f"{what} must be callable")
+    return numba.njit(fn)
+
+
+def _bind(pyfunc, g: dict, name: str, tag: str, cache: bool, inline: bool = False):
+    fn = types.FunctionType(pyfunc.__code__, g, name, pyfunc.__defaults__)
+    fn.__qualname__ = f"{name}__{tag}"
+    fn.__doc__ = pyfunc.__doc__
+    return numba.njit(cache=cache, inline="always" if inline else "never")(fn)
+
+
+def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: bool = True,
+               bounds: dict | None = None):
+    """The compiled ``(run, tabulate_bounds)`` for a model; compiled on first use, cached on disk.
+
+    Parameters
+    ----------
+    kind : {"lti", "nonlinear"}
+    user : dict
+        Slot name (``USER_F``, ``USER_JAC_F``, ``USER_G``, ``USER_JAC_G``, ``USER_GMAT``) → callable;
+        a missing Jacobian is replaced by central differences.
+    has_args : bool
+        Whether the callables take the parameter vector ``p`` last.
+    constant_G : bool
+        Whether ``G`` is the constant ``data.G`` (no ``∂(Gλ)/∂x`` term).
+    bounds : dict, optional
+        ``{"USER_LB": lb, "USER_UB": ub}``: a Relay's numba-compiled time-dependent bounds.
+    """
+    bounds = bounds or {}
+    fns = {name: _as_numba(fn, name.removeprefix("USER_").lower()) for name, fn in {**user, **bounds}.items()}
+    keys = [(name, *_source_key(fn)) for name, fn in sorted(fns.items())]
+    own = []
+    for path in _OWN_SOURCES:
+        with open(path, "rb") as fh:
+            own.append(fh.read())
+    h = hashlib.sha256(repr((kind, has_args, constant_G, numba.__version__, [k[:2] for k in keys])).encode())
+    for blob in own:
+        h.update(blob)
+    tag = h.hexdigest()[:20]
+    if tag in _SPECIALISED:
+        return _SPECIALISED[tag]
+    cache = all(k[2] for k in keys)
+    g = dict(globals())
+    g.update(fns)
+    g.update(HAS_ARGS=has_args, CONSTANT_G=constant_G, LINEAR=kind == "lti")
+    if kind == "lti":
+        plan = [("BEGIN", lti_begin), ("LINEARISE", lti_linearise), ("OUTPUT", lti_output)]
+    else:
+        plan = [("F", f_user), ("GOUT", g_user), ("GMAT", gmat_constant if constant_G else gmat_user),
+                ("JAC_F", jac_f_user if "USER_JAC_F" in fns else ("F", fd_jacobian)),
+                ("JAC_G", jac_g_user if "USER_JAC_G" in fns else ("GOUT", fd_jacobian)),
+                ("GLAM", glam), ("JAC_GLAM", ("GLAM", fd_jacobian)),
+                ("BEGIN", newton_begin), ("LINEARISE", newton_linearise), ("OUTPUT", newton_output)]
+    for slot, what in plan:
+        if isinstance(what, tuple):  # a finite-difference Jacobian of the slot named first
+            target, pyfunc = what
+            g[slot] = _bind(pyfunc, {**g, "FD_TARGET": g[target]}, slot.lower(), tag, cache)
+        else:
+            g[slot] = _bind(what, g, slot.lower(), tag, cache, inline=slot in _INLINE)
+    loop = _bind(run, g, "run", tag, cache)
+    tabulate = _bind(tabulate_bounds, g, "tabulate_bounds", tag, cache) if bounds else None
+    _SPECIALISED[tag] = (loop, tabulate)
+    return loop, tabulate
+
+
+def warm_up(loop, *example) -> float:
+    """Compile (or load) ``loop`` for the example arguments' types; returns the seconds it took."""
+    global compile_time
+    if loop.signatures:
+        return 0.0
+    t0 = time.perf_counter()
+    loop.compile(tuple(numba.typeof(a) for a in example))
+    dt = time.perf_counter() - t0
+    compile_time += dt
+    return dt

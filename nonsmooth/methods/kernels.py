@@ -1,0 +1,307 @@
+r"""The one-step solve of a time step, compiled once per machine (``numba.njit(cache=True)``).
+
+These are the pieces every step loop shares — the compiled loop of
+:mod:`nonsmooth.methods.compiled` calls them from machine code, the numpy
+reference loop of :mod:`nonsmooth.methods.stepping` calls the very same
+functions from Python — so the mode policy, the residual and the pivot cap
+are written once.
+
+A step's problem is the box VI of :mod:`nonsmooth.modes`::
+
+    w = M z + q,     M = diag(s) W,   q = diag(s) q_step,
+
+with per component the branches ``z = lb, w ≥ 0`` (mode ``LOWER``),
+``z = ub, w ≤ 0`` (``UPPER``) and ``w = 0, z ∈ [lb_s, ub_s]`` (``INTERIOR``).
+
+* :func:`solve_step` — ``m = 1``: closed form (the projection
+  ``Π_[lb,ub](−q/M)`` when monotone; otherwise the up-to-three branch points,
+  and :func:`select` applies the mode policy). ``m > 1`` (monotone laws): the
+  previous step's mode is tried first (:func:`solve_in_mode`: one linear solve
+  for the interior components, then the branch conditions are verified), and
+  Lemke's method on the box VI when the guess fails.
+* :func:`branch_residual` — the one residual of every loop: per component the
+  distance to its nearest branch, scaled by ``1 + ‖q‖∞`` (for a monotone law it
+  vanishes exactly where :func:`nonsmooth.onestep.natural_residual` does).
+* :func:`select` — the mode policy of :mod:`nonsmooth.modes` on a candidate list.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from ..backends.lemke import compiled_lemke_box, default_max_pivots
+from ..modes import ZERO_TOL
+from ..results import MODE_INTERIOR, MODE_LOWER, MODE_UPPER
+
+_njit = numba.njit(cache=True)
+#: The functions on every step's path are inlined into the loop (numba IR inlining: no call, no reference counting).
+_inline = numba.njit(cache=True, inline="always")
+_lemke_box = compiled_lemke_box()
+_max_pivots = numba.njit(cache=True)(default_max_pivots)
+
+
+@_njit
+def zero_tolerance(q):
+    """``ZERO_TOL (1 + ‖q‖∞)``: below it ``|w_i|`` counts as zero."""
+    qn = 0.0
+    for i in range(q.shape[0]):
+        qn = max(qn, abs(q[i]))
+    return ZERO_TOL * (1.0 + qn)
+
+
+@_inline
+def classify(w, tol):
+    """Mode code of one component from its ``w``."""
+    if w > tol:
+        return MODE_LOWER
+    if w < -tol:
+        return MODE_UPPER
+    return MODE_INTERIOR
+
+
+@_inline
+def branch_residual(M, q, z, lb, ub, slb, sub, r):
+    r"""``max_i min(lower_i, upper_i, static_i) / (1 + ‖q‖∞)`` with ``w = Mz + q``, bounds of row ``r``.
+
+    ``lower_i = |z_i − lb_i| + max(0, −w_i)``, ``upper_i = |z_i − ub_i| + max(0, w_i)``,
+    ``static_i = |w_i| + dist(z_i, [lb_s,i, ub_s,i])``; an infinite bound's branch is absent.
+    NaN anywhere gives NaN (never a pass). The bounds are ``(R, m)`` tables (one row per step).
+    """
+    m = q.shape[0]
+    qn = 0.0
+    for i in range(m):
+        qn = max(qn, abs(q[i]))
+    res = 0.0
+    for i in range(m):
+        w = q[i]
+        for j in range(m):
+            w += M[i, j] * z[j]
+        if not (np.isfinite(w) and np.isfinite(z[i])):
+            return np.nan
+        lo, hi = lb[r, i], ub[r, i]
+        lower = (abs(z[i] - lo) if np.isfinite(lo) else np.inf) + max(0.0, -w)
+        upper = (abs(z[i] - hi) if np.isfinite(hi) else np.inf) + max(0.0, w)
+        static = abs(w) + max(0.0, slb[r, i] - z[i]) + max(0.0, z[i] - sub[r, i])
+        res = max(res, min(min(lower, upper), static))
+    return res / (1.0 + qn)
+
+
+@_njit
+def modes_of(M, q, z, mode):
+    """Fill ``mode`` with the mode codes of ``z`` (``w = Mz + q``, zero to :func:`zero_tolerance`)."""
+    tol = zero_tolerance(q)
+    m = q.shape[0]
+    for i in range(m):
+        w = q[i]
+        for j in range(m):
+            w += M[i, j] * z[j]
+        mode[i] = classify(w, tol)
+
+
+@_njit
+def select(Z, count, M, q, prev_mode, prev_z, first):
+    """Index of the candidate row of ``Z[:count]`` the mode policy keeps.
+
+    Fewest components changing mode from ``prev_mode`` (on the first step:
+    none counted), then the most interior (stuck) components, then the smallest
+    ``max|z − prev_z|`` (on the first step: not counted); the first in order on ties.
+    """
+    m = q.shape[0]
+    mode = np.empty(m, dtype=np.int8)
+    best, b0, b1, b2 = 0, m + 1, m + 1, np.inf
+    for c in range(count):
+        modes_of(M, q, Z[c], mode)
+        changes, exterior, dz = 0, 0, 0.0
+        for i in range(m):
+            if not first and mode[i] != prev_mode[i]:
+                changes += 1
+            if mode[i] != MODE_INTERIOR:
+                exterior += 1
+            if not first:
+                dz = max(dz, abs(Z[c, i] - prev_z[i]))
+        if changes < b0 or (changes == b0 and (exterior < b1 or (exterior == b1 and dz < b2))):
+            best, b0, b1, b2 = c, changes, exterior, dz
+    return best
+
+
+@_njit
+def scalar_candidates(Ms, qs, lb, ub, slb, sub, prev_z, Z):
+    """The branch points of the scalar problem into ``Z[:, 0]``; returns their number (0–3).
+
+    ``z = lb`` if ``M lb + q ≥ −tol``; ``z = −q/M`` if it lies in ``[lb_s, ub_s]``
+    (any point of ``[lb_s, ub_s]`` when ``M = q = 0``: the one nearest ``prev_z``);
+    ``z = ub`` if ``M ub + q ≤ tol``; duplicates within ``tol`` dropped.
+    """
+    tol = ZERO_TOL * (1.0 + abs(qs))
+    count = 0
+    if np.isfinite(lb) and Ms * lb + qs >= -tol:
+        Z[count, 0] = lb
+        count += 1
+    if Ms != 0.0:
+        u = -qs / Ms
+        if slb <= u <= sub and (count == 0 or abs(Z[0, 0] - u) > tol):
+            Z[count, 0] = u
+            count += 1
+    elif abs(qs) <= tol:
+        Z[count, 0] = min(max(prev_z, slb), sub)
+        count += 1
+    if np.isfinite(ub) and Ms * ub + qs <= tol:
+        dup = False
+        for j in range(count):
+            if abs(Z[j, 0] - ub) <= tol:
+                dup = True
+        if not dup:
+            Z[count, 0] = ub
+            count += 1
+    return count
+
+
+@_njit
+def solve_in_mode(M, q, lb, ub, guess, z):
+    """Solve the box VI in the mode ``guess`` and verify it; ``True`` if it holds.
+
+    ``LOWER``/``UPPER`` components are fixed at their bound, the ``INTERIOR``
+    ones solve ``M_II z_I = −(q_I + M_IB z_B)``; the guess holds when every
+    interior ``z_i ∈ [lb_i, ub_i]`` and every bound component's ``w_i`` has the
+    branch's sign (to :func:`zero_tolerance`).
+    """
+    m = q.shape[0]
+    tol = zero_tolerance(q)
+    nI = 0
+    for i in range(m):
+        if guess[i] == MODE_LOWER:
+            if not np.isfinite(lb[i]):
+                return False
+            z[i] = lb[i]
+        elif guess[i] == MODE_UPPER:
+            if not np.isfinite(ub[i]):
+                return False
+            z[i] = ub[i]
+        else:
+            nI += 1
+    if nI > 0:
+        idx = np.empty(nI, dtype=np.int64)
+        c = 0
+        for i in range(m):
+            if guess[i] == MODE_INTERIOR:
+                idx[c] = i
+                c += 1
+        A = np.empty((nI, nI))
+        b = np.empty((nI, 1))
+        for a in range(nI):
+            i = idx[a]
+            acc = -q[i]
+            for j in range(m):
+                if guess[j] != MODE_INTERIOR:
+                    acc -= M[i, j] * z[j]
+            b[a, 0] = acc
+            for c2 in range(nI):
+                A[a, c2] = M[i, idx[c2]]
+        sol, regular = gauss_solve(A, b)
+        if not regular:
+            return False
+        for a in range(nI):
+            i = idx[a]
+            if not (lb[i] - tol <= sol[a, 0] <= ub[i] + tol):
+                return False
+            z[i] = min(max(sol[a, 0], lb[i]), ub[i])
+    for i in range(m):
+        if guess[i] == MODE_INTERIOR:
+            continue
+        w = q[i]
+        for j in range(m):
+            w += M[i, j] * z[j]
+        if (guess[i] == MODE_LOWER and w < -tol) or (guess[i] == MODE_UPPER and w > tol):
+            return False
+    return True
+
+
+@_inline
+def solve_step(Ms, qs, lbs, ubs, slbs, subs, r, lam, mode, first, counters):
+    """Solve the step's box VI (bounds: row ``r`` of the tables) in place into ``lam``, ``mode``.
+
+    Returns ``(solved, ambiguous, iterations)``. ``counters[2]`` counts the m > 1
+    steps whose previous-mode guess held, ``counters[3]`` those that needed
+    Lemke. A non-monotone law (``[lb_s, ub_s] ≠ [lb, ub]``) with ``m > 1`` is not
+    handled here (the numpy loop enumerates).
+    """
+    m = qs.shape[0]
+    if m == 1:
+        M, q = Ms[0, 0], qs[0]
+        lb, ub, slb, sub = lbs[r, 0], ubs[r, 0], slbs[r, 0], subs[r, 0]
+        if M > 0.0 and slb == lb and sub == ub:  # monotone: the unique projection
+            z = min(max(-q / M, lb), ub)
+            lam[0] = z
+            mode[0] = classify(M * z + q, ZERO_TOL * (1.0 + abs(q)))
+            return True, False, 0
+        Z = np.empty((3, 1))
+        count = scalar_candidates(M, q, lb, ub, slb, sub, lam[0], Z)
+        if count == 0:
+            return False, False, 0
+        c = select(Z, count, Ms, qs, mode, lam, first) if count > 1 else 0
+        lam[0] = Z[c, 0]
+        modes_of(Ms, qs, lam, mode)
+        return True, count > 1, 0
+    lb, ub = lbs[r], ubs[r]
+    if not first:
+        z = np.empty(m)
+        if solve_in_mode(Ms, qs, lb, ub, mode, z):
+            lam[:] = z
+            modes_of(Ms, qs, lam, mode)
+            counters[2] += 1
+            return True, False, 0
+    counters[3] += 1
+    size = m  # of the reduced LCP (lemke.box_reduction): one more unknown per doubly bounded or free component
+    for i in range(m):
+        if np.isfinite(lb[i]) == np.isfinite(ub[i]):
+            size += 1
+    z, code, pivots = _lemke_box(Ms, qs, lb, ub, _max_pivots(size))
+    if code != 0:
+        return False, False, pivots
+    lam[:] = z
+    modes_of(Ms, qs, lam, mode)
+    return True, False, pivots
+
+
+@_njit
+def gauss_solve(A, B):
+    """Solve ``A X = B`` by Gaussian elimination with partial pivoting (small dense systems).
+
+    Hand-written because ``np.linalg.solve`` costs seconds of numba compile time;
+    returns ``(X, regular)``, ``regular = False`` for a (numerically) singular or non-finite ``A``.
+    """
+    n = A.shape[0]
+    LU = A.copy()
+    X = B.copy()
+    scale = 0.0
+    for i in range(n):
+        for j in range(n):
+            scale = max(scale, abs(LU[i, j]))
+    if not np.isfinite(scale):
+        return X, False
+    for col in range(n):
+        piv = col
+        for i in range(col + 1, n):
+            if abs(LU[i, col]) > abs(LU[piv, col]):
+                piv = i
+        if abs(LU[piv, col]) <= 1e-14 * scale or LU[piv, col] == 0.0:
+            return X, False
+        if piv != col:
+            for j in range(n):
+                LU[col, j], LU[piv, j] = LU[piv, j], LU[col, j]
+            for j in range(X.shape[1]):
+                X[col, j], X[piv, j] = X[piv, j], X[col, j]
+        for i in range(col + 1, n):
+            factor = LU[i, col] / LU[col, col]
+            for j in range(col, n):
+                LU[i, j] -= factor * LU[col, j]
+            for j in range(X.shape[1]):
+                X[i, j] -= factor * X[col, j]
+    for col in range(n - 1, -1, -1):
+        for j in range(X.shape[1]):
+            acc = X[col, j]
+            for k in range(col + 1, n):
+                acc -= LU[col, k] * X[k, j]
+            X[col, j] = acc / LU[col, col]
+    return X, True

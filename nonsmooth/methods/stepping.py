@@ -1,0 +1,231 @@
+r"""The numpy reference loop: the step core of :mod:`nonsmooth.methods.compiled`, one step at a time in Python.
+
+It is how every one-step backend is exercised on a trajectory. The step is the
+same — a provider forms ``(x_free, H, W, q)`` (:class:`LTIProvider`: affine,
+constant ``W``; :class:`NewtonProvider`: the Newton linearisation at the
+iterate), :class:`StepSolver` solves ``λ ∈ Φ(q + Wλ)`` with the chosen backend,
+and ``x = x_free + H λ`` — and so are the residual, the mode policy and the
+Newton test, which come from :mod:`nonsmooth.methods.kernels`; on the same
+inputs both loops give the same trajectory (to rounding).
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..backends import get_backend
+from ..backends.enumeration import enumerate_solutions
+from ..onestep import BoxVI
+from . import kernels
+from .compiled import NEWTON, NO_SOLUTION, NONFINITE_MODEL, NONFINITE_STATE, OK, RESIDUAL, SINGULAR
+
+#: Distinct prepared problems kept per run (a time-dependent law gives a new one per bound value).
+PREPARED_CACHE_SIZE = 8
+
+
+class StepSolver:
+    """Solves ``λ ∈ Φ(q + Wλ)`` for one step with a backend, and applies the mode policy.
+
+    Monotone laws go to the chosen backend (prepared once per distinct ``W`` and
+    bounds when ``W`` is constant, at most :data:`PREPARED_CACHE_SIZE` kept);
+    non-monotone laws (Stiction) are enumerated with
+    :func:`~nonsmooth.backends.enumeration.enumerate_solutions` whatever backend
+    was asked for (no other backend returns every solution); ``name`` then says ``"enum"``.
+    """
+
+    def __init__(self, backend, tol: float, constant_W: bool, sign: np.ndarray):
+        self.backend = get_backend(backend) if isinstance(backend, str) else backend
+        self.tol = tol
+        self.sign = sign
+        self.constant_W = constant_W
+        self._prepared: OrderedDict = OrderedDict()
+        self.name = self.backend.name
+
+    def _prepared_for(self, key, M, lb, ub):
+        ck = (key, lb.tobytes(), ub.tobytes())
+        prepared = self._prepared.get(ck)
+        if prepared is None:
+            prepared = self._prepared[ck] = self.backend.prepare(M, lb, ub, tol=self.tol)
+            if len(self._prepared) > PREPARED_CACHE_SIZE:
+                self._prepared.popitem(last=False)
+            self.name = prepared.name
+        else:
+            self._prepared.move_to_end(ck)
+        return prepared
+
+    def solve(self, W, q, tables, r, lam, mode, first: bool, key=None):
+        """Solve in place into ``lam``/``mode`` (bounds: row ``r`` of ``tables``).
+
+        Returns ``(code, residual, iterations, ambiguous, message)``.
+        """
+        lb, ub, slb, sub = (b[r] for b in tables)
+        sign = self.sign
+        M = sign[:, None] * W
+        qs = sign * q
+        if np.array_equal(slb, lb) and np.array_equal(sub, ub):
+            if self.constant_W:
+                res = self._prepared_for(key, M, lb, ub).solve(qs)
+            else:
+                res = self.backend.solve(BoxVI(M, qs, lb, ub), tol=self.tol)
+                self.name = res.backend
+            if not res.success:
+                return NO_SOLUTION, res.residual, res.iterations, False, f"{res.backend}: {res.status.value} {res.message}".strip()
+            solutions, iterations = res.solutions or (res.z,), res.iterations
+        else:
+            solutions, iterations = enumerate_solutions(M, qs, lb, ub, slb, sub), 0
+            self.name = "enum"
+            if not solutions:
+                return NO_SOLUTION, np.inf, 0, False, "enum: no solution of the non-monotone step problem"
+        Z = np.ascontiguousarray(np.array(solutions, dtype=float).reshape(len(solutions), -1))
+        c = kernels.select(Z, Z.shape[0], M, qs, mode, lam, first) if Z.shape[0] > 1 else 0
+        lam[:] = Z[c]
+        kernels.modes_of(M, qs, lam, mode)
+        residual = kernels.branch_residual(M, qs, lam, *tables, r)
+        if not residual <= self.tol:  # verified here, whatever produced the solution
+            return RESIDUAL, residual, iterations, Z.shape[0] > 1, f"{self.name}: residual {residual:.3g} > tol {self.tol:g}"
+        return OK, residual, iterations, Z.shape[0] > 1, ""
+
+
+@dataclass(frozen=True)
+class LTIStep:
+    """Matrices of one LTI step of size ``h``.
+
+    ``x_free = P x + c0`` (``c0 = h S a`` for a constant ``a``), ``H = h S B``,
+    ``W = C H + D``, ``Sh = h S`` (for time-dependent ``a``), ``S = (I − hθA)⁻¹``.
+    """
+
+    P: np.ndarray
+    c0: np.ndarray
+    Bh: np.ndarray
+    W: np.ndarray
+    Sh: np.ndarray
+
+    @classmethod
+    def build(cls, system, h: float, theta: float) -> "LTIStep":
+        n, m = system.n, system.m
+        A = system.A
+        a = np.zeros(n) if callable(system.a) else system.a
+        # one solve with (I − hθA) for every right-hand side (a single LAPACK call: they are costly here)
+        rhs = np.hstack([np.eye(n) + h * (1.0 - theta) * A, h * a[:, None], h * system.B, h * np.eye(n)])
+        sol = np.linalg.solve(np.eye(n) - h * theta * A, rhs)
+        P, c0, Bh, Sh = sol[:, :n], sol[:, n], sol[:, n + 1:n + 1 + m], sol[:, n + 1 + m:]
+        W = system.C @ Bh + system.D
+        return cls(*(np.ascontiguousarray(v) for v in (P, c0, Bh, W, Sh)))
+
+
+class LTIProvider:
+    """The affine LTI step: ``x_free = P x_k + c_k``, ``q = C x_free + e(t_{k+1})``; ``W`` constant."""
+
+    linear = True
+
+    def __init__(self, system, grid, theta: float):
+        self.system, self.theta = system, theta
+        self.main = LTIStep.build(system, grid.h, theta)
+        self.last = self.main if np.isclose(grid.h_last, grid.h, rtol=1e-12, atol=0) else LTIStep.build(
+            system, grid.h_last, theta)
+        self.n_steps = grid.n_steps
+
+    def begin(self, tk, hk, x):
+        return None
+
+    def linearise(self, k, tk, tk1, hk, x, xi, lam, explicit, inputs):
+        st = self.last if k == self.n_steps - 1 else self.main
+        a_k, a_k1, e_k1 = inputs
+        if a_k is None:
+            x_free = st.P @ x + st.c0
+        else:
+            x_free = st.P @ x + st.Sh @ (self.theta * a_k1 + (1.0 - self.theta) * a_k)
+        e = self.system.e if e_k1 is None else e_k1
+        return OK, x_free, st.Bh, st.W, self.system.C @ x_free + e, ("last" if st is self.last else "main")
+
+    def output(self, t, x, lam, inputs):
+        e = self.system.e if inputs[2] is None else inputs[2]
+        return self.system.C @ x + e + self.system.D @ lam
+
+
+class NewtonProvider:
+    """The Newton-linearised step of a nonlinear system at the iterate ``x^i`` (see compiled.newton_linearise)."""
+
+    linear = False
+
+    def __init__(self, system, m: int, theta: float):
+        self.system, self.theta = system, theta
+        self.D = system.D_matrix(m)
+        self.constant_G = getattr(system, "_G_const", None) is not None
+
+    def begin(self, tk, hk, x):
+        return (1.0 - self.theta) * self.system.f_at(tk, x) if self.theta != 1.0 else 0.0
+
+    def linearise(self, k, tk, tk1, hk, x, xi, lam, explicit, inputs):
+        sysm = self.system
+        n = x.size
+        fx = sysm.f_at(tk1, xi)
+        J = np.eye(n) - hk * self.theta * sysm.jac_f_at(tk1, xi)
+        if not self.constant_G:
+            J -= hk * sysm.jac_G_at(tk1, xi, lam)
+        r = xi - x - hk * (self.theta * fx + explicit)
+        Gx = sysm.G_at(tk1, xi)
+        gv = sysm.g_at(tk1, xi)
+        gx = sysm.jac_g_at(tk1, xi)
+        for name, value, shape in (("f", fx, (n,)), ("G", Gx, (n, gv.size)), ("jac_g", gx, (gv.size, n))):
+            if value.shape != shape:
+                raise ValueError(f"{name} returned shape {value.shape} at t = {tk1:.6g}, expected {shape}")
+        if not (np.all(np.isfinite(r)) and np.all(np.isfinite(J)) and np.all(np.isfinite(gv)) and np.all(np.isfinite(gx))):
+            return NONFINITE_MODEL, None, None, None, None, None
+        try:
+            sol = np.linalg.solve(J, np.column_stack([r, hk * Gx]))
+        except np.linalg.LinAlgError:
+            return SINGULAR, None, None, None, None, None
+        x_free, H = xi - sol[:, 0], sol[:, 1:]
+        return OK, x_free, H, gx @ H + self.D, gv + gx @ (x_free - xi), None
+
+    def output(self, t, x, lam, inputs):
+        return self.system.g_at(t, x) + self.D @ lam
+
+
+def run(provider, solver, tables, grid, theta, newton_tol, max_newton, rec, x, lam, mode, counters):
+    """Steps ``0 ≤ k < K`` of the numpy loop; returns ``(code, step, message)`` (code ``OK``: all done).
+
+    ``tables.chunks()`` streams the law bounds and the inputs (as for the compiled loop); ``x``, ``lam``,
+    ``mode`` are updated in place; ``counters[1]`` says whether a mode is known.
+    """
+    n_steps = grid.n_steps
+    for k0, k1, bounds_rows, input_rows in tables.chunks():
+        rows = bounds_rows[0].shape[0]
+        for k in range(k0, k1):
+            tk = grid.t0 + k * grid.h
+            tk1 = grid.t1 if k == n_steps - 1 else grid.t0 + (k + 1) * grid.h
+            hk = tk1 - tk
+            r = k - k0 if rows > 1 else 0
+            inputs = input_rows(k - k0)
+            explicit = provider.begin(tk, hk, x)
+            xi, lam_i, mode_i = x.copy(), lam.copy(), mode.copy()
+            total, converged, it = 0, False, 0
+            while it < max_newton:
+                it += 1
+                code, x_free, H, W, q, key = provider.linearise(k, tk, tk1, hk, x, xi, lam_i, explicit, inputs)
+                if code != OK:
+                    return code, k, ""
+                code, residual, iters, amb, msg = solver.solve(W, q, bounds_rows, r, lam_i, mode_i, counters[1] == 0, key)
+                counters[1] = 1
+                total += iters
+                if code != OK:
+                    return code, k, msg
+                x_new = x_free + H @ lam_i
+                xmax = float(np.max(np.abs(x_new)))
+                if not np.isfinite(xmax):
+                    return NONFINITE_STATE, k, ""
+                dx = float(np.max(np.abs(x_new - xi)))
+                xi = x_new
+                if provider.linear or max_newton == 1 or dx <= newton_tol * (1.0 + xmax):
+                    converged = True
+                    break
+            if not converged:
+                return NEWTON, k, f"last |dx| = {dx:.3e}"
+            x[:], lam[:], mode[:] = xi, lam_i, mode_i
+            if rec.wants(k + 1):
+                rec.store(x, lam, provider.output(tk1, x, lam, inputs), mode, residual, total, it, amb)
+    return OK, n_steps, ""
