@@ -248,9 +248,10 @@ def law_characteristic(law, *, ax=None, y_range: tuple[float, float] = (-1.0, 1.
     -------
     matplotlib.figure.Figure
     """
+    args = getattr(law, "args", None)  # a system with parameters: its bounds take them
     law = _law_of(law)
     size = getattr(law, "size", None) or (component + 1)
-    arr = law.arrays(size, t)
+    arr = law.arrays(size, t, args)
     s, lb, ub = arr.sign[component], arr.lb[component], arr.ub[component]
     slb, sub = arr.static_lb[component], arr.static_ub[component]
     y0, y1 = (float(v) for v in y_range)
@@ -445,7 +446,7 @@ def overview(res, system=None, *, title: str | None = None):
     time_series(res, ax=fig.add_subplot(1, panels, k))
     if law is not None and res.lam.shape[1] > 0:
         k += 1
-        multiplier(res, law, ax=fig.add_subplot(1, panels, k))
+        multiplier(res, system, ax=fig.add_subplot(1, panels, k))
     if n >= 2:
         k += 1
         phase_portrait(res, ax=fig.add_subplot(1, panels, k, projection="3d" if n >= 3 else None))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from nonsmooth.errors import ProblemError
@@ -31,6 +32,72 @@ y' = −c y − s − x s
 x' = −c x + y s
 γ = γ0 for t < τ, γ1 for t ≥ τ
 Lur'e form: s' = a y − λ,  λ ∈ Relay(−γ(t), M γ(t))(s − c)"""
+
+
+# -- the dynamics: module-level numba functions of (t, u, p), p = (a, c, M, gamma0, gamma1, tau) --------
+# One compiled step loop serves every parameter value (parameters are data, nothing recompiles).
+
+A_, C_, M_, GAMMA0, GAMMA1, TAU = range(6)
+
+
+@numba.njit(cache=True)
+def f(t, u, p):
+    """``(a y, −c y − s − x s, −c x + y s)`` for the state ``u = (s, y, x)``."""
+    s, y, x = u[0], u[1], u[2]
+    out = np.empty(3)
+    out[0] = p[A_] * y
+    out[1] = -p[C_] * y - s - x * s
+    out[2] = -p[C_] * x + y * s
+    return out
+
+
+@numba.njit(cache=True)
+def jac_f(t, u, p):
+    """``∂f/∂u``."""
+    s, y, x = u[0], u[1], u[2]
+    out = np.zeros((3, 3))
+    out[0, 1] = p[A_]
+    out[1, 0] = -1.0 - x
+    out[1, 1] = -p[C_]
+    out[1, 2] = -s
+    out[2, 0] = y
+    out[2, 1] = s
+    out[2, 2] = -p[C_]
+    return out
+
+
+@numba.njit(cache=True)
+def g(t, u, p):
+    """The output ``σ = s − c``."""
+    out = np.empty(1)
+    out[0] = u[0] - p[C_]
+    return out
+
+
+@numba.njit(cache=True)
+def jac_g(t, u, p):
+    """``∂σ/∂u = (1, 0, 0)``."""
+    out = np.zeros((1, 3))
+    out[0, 0] = 1.0
+    return out
+
+
+@numba.njit(cache=True)
+def load(t, p):
+    """``γ(t) = γ0`` before ``τ``, ``γ1`` from ``τ`` on."""
+    return p[GAMMA0] if t < p[TAU] else p[GAMMA1]
+
+
+@numba.njit(cache=True)
+def friction_lb(t, p):
+    """The Relay's lower bound ``−γ(t)``."""
+    return -load(t, p)
+
+
+@numba.njit(cache=True)
+def friction_ub(t, p):
+    """The Relay's upper bound ``M γ(t)``."""
+    return p[M_] * load(t, p)
 
 
 def equilibrium(gamma: float, a: float, c: float) -> np.ndarray:
@@ -178,27 +245,15 @@ def drill(
             f"gamma0 must be < a/2 = {a / 2:g} (the drill starts at the gamma0 equilibrium), got gamma0 = {gamma0:g}"
         )
 
-    def load(t: float) -> float:
-        return gamma0 if t < tau else gamma1
-
-    law = Relay(lambda t: -load(t), lambda t: M * load(t))
-
-    def f(t, u):
-        s, y, x = u
-        return np.array([a * y, -c * y - s - x * s, -c * x + y * s])
-
-    def jac_f(t, u):
-        s, y, x = u
-        return np.array([[0.0, a, 0.0], [-1.0 - x, -c, -s], [y, s, -c]])
-
     system = NonlinearSystem(
         f=f,
         G=np.array([[-1.0], [0.0], [0.0]]),
-        g=lambda t, u: np.array([u[0] - c]),
-        law=law,
+        g=g,
+        law=Relay(friction_lb, friction_ub),
         jac_f=jac_f,
-        jac_g=lambda t, u: np.array([[1.0, 0.0, 0.0]]),
+        jac_g=jac_g,
         name="drill",
+        args=np.array([a, c, M, gamma0, gamma1, tau]),
     )
     conditions = theorem_conditions(a=a, c=c, M=M, gamma0=gamma0, gamma1=gamma1)
     return Problem(
