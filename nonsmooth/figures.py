@@ -249,8 +249,8 @@ def drill_load_jump(quick: bool = False):
 def chua_hidden_attractor(quick: bool = False):
     """Chua's hidden attractor: time-stepping, the event-driven Filippov solution, AP as ε decreases."""
     from . import plot
-    from .registry import get_problem
     from .methods import simulate
+    from .registry import get_problem
 
     p = get_problem("chua")
     span = (0.0, 10.0 if quick else 25.0)
@@ -279,8 +279,8 @@ def chua_hidden_attractor(quick: bool = False):
 def stiction_concepts(quick: bool = False):
     """GLY (the static interval kept) against Filippov and AP (which cannot see it)."""
     from . import plot
-    from .registry import get_problem
     from .methods import simulate
+    from .registry import get_problem
 
     p = get_problem("stiction")
     span = _span(p, quick)
@@ -374,8 +374,8 @@ def run_problem(name: str, *, quick: bool = False, **params):
     ten times fewer when ``quick``) unless :data:`RUN_SETTINGS` says otherwise;
     at most about 20 000 states are kept. Returns ``(problem, result)``.
     """
-    from .registry import get_problem
     from .methods import simulate
+    from .registry import get_problem
 
     p = get_problem(name, **params)
     span = _span(p, False)

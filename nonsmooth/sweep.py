@@ -53,8 +53,8 @@ def final_state(problem, result):
 
 def run_point(problem_name: str, params: dict, simulate_options: dict, outcome: Callable):
     """One sweep point (module-level so that processes and Dask workers can unpickle it)."""
-    from .registry import get_problem
     from .methods import simulate
+    from .registry import get_problem
 
     problem = get_problem(problem_name, **params)
     try:

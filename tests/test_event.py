@@ -13,8 +13,8 @@ import pytest
 from scipy.optimize import brentq
 
 import nonsmooth as ns
-from nonsmooth.methods.event import simulate_event
 from nonsmooth.filippov import FilippovSystem
+from nonsmooth.methods.event import simulate_event
 from nonsmooth.results import MODE_INTERIOR, MODE_LOWER, MODE_UPPER
 
 # -- exact piecewise solution of LTI systems ---------------------------------------------
