@@ -224,26 +224,38 @@ def solve_step(Ms, qs, lbs, ubs, slbs, subs, r, lam, mode, first, counters):
     Returns ``(solved, ambiguous, iterations)``. ``counters[2]`` counts the m > 1
     steps whose previous-mode guess held, ``counters[3]`` those that needed
     Lemke. A non-monotone law (``[lb_s, ub_s] ≠ [lb, ub]``) with ``m > 1`` is not
-    handled here (the numpy loop enumerates).
+    handled here (the numpy loop enumerates). The scalar monotone case — by far
+    the most common step — is inlined into the loop; the others are calls.
     """
-    m = qs.shape[0]
-    if m == 1:
+    if qs.shape[0] == 1:
         M, q = Ms[0, 0], qs[0]
-        lb, ub, slb, sub = lbs[r, 0], ubs[r, 0], slbs[r, 0], subs[r, 0]
-        if M > 0.0 and slb == lb and sub == ub:  # monotone: the unique projection
+        lb, ub = lbs[r, 0], ubs[r, 0]
+        if M > 0.0 and slbs[r, 0] == lb and subs[r, 0] == ub:  # monotone: the unique projection
             z = min(max(-q / M, lb), ub)
             lam[0] = z
             mode[0] = classify(M * z + q, ZERO_TOL * (1.0 + abs(q)))
             return True, False, 0
-        Z = np.empty((3, 1))
-        count = scalar_candidates(M, q, lb, ub, slb, sub, lam[0], Z)
-        if count == 0:
-            return False, False, 0
-        c = select(Z, count, Ms, qs, mode, lam, first) if count > 1 else 0
-        lam[0] = Z[c, 0]
-        modes_of(Ms, qs, lam, mode)
-        return True, count > 1, 0
-    lb, ub = lbs[r], ubs[r]
+        return solve_scalar_branches(M, q, lb, ub, slbs[r, 0], subs[r, 0], Ms, qs, lam, mode, first)
+    return solve_box(Ms, qs, lbs[r], ubs[r], lam, mode, first, counters)
+
+
+@_njit
+def solve_scalar_branches(M, q, lb, ub, slb, sub, Ms, qs, lam, mode, first):
+    """The scalar step with up to three solutions (``M ≤ 0`` or a static interval): the mode policy picks."""
+    Z = np.empty((3, 1))
+    count = scalar_candidates(M, q, lb, ub, slb, sub, lam[0], Z)
+    if count == 0:
+        return False, False, 0
+    c = select(Z, count, Ms, qs, mode, lam, first) if count > 1 else 0
+    lam[0] = Z[c, 0]
+    modes_of(Ms, qs, lam, mode)
+    return True, count > 1, 0
+
+
+@_njit
+def solve_box(Ms, qs, lb, ub, lam, mode, first, counters):
+    """m > 1, monotone: the previous step's mode (:func:`solve_in_mode`), else Lemke on the box VI."""
+    m = qs.shape[0]
     if not first:
         z = np.empty(m)
         if solve_in_mode(Ms, qs, lb, ub, mode, z):
@@ -266,27 +278,33 @@ def solve_step(Ms, qs, lbs, ubs, slbs, subs, r, lam, mode, first, counters):
 
 @_njit
 def gauss_solve(A, B):
-    """Solve ``A X = B`` by Gaussian elimination with partial pivoting (small dense systems).
-
-    Hand-written because ``np.linalg.solve`` costs seconds of numba compile time;
-    returns ``(X, regular)``, ``regular = False`` for a (numerically) singular or non-finite ``A``.
-    """
-    n = A.shape[0]
-    LU = A.copy()
+    """Solve ``A X = B`` (copies of the inputs; see :func:`gauss_solve_inplace`); returns ``(X, regular)``."""
     X = B.copy()
+    regular = gauss_solve_inplace(A.copy(), X)
+    return X, regular
+
+
+@_njit
+def gauss_solve_inplace(LU, X):
+    """Solve ``A X = B`` by Gaussian elimination with partial pivoting, ``LU = A`` and ``X = B`` overwritten.
+
+    Hand-written because ``np.linalg.solve`` costs seconds of numba compile time
+    (and allocates); returns ``False`` for a (numerically) singular or non-finite ``A``.
+    """
+    n = LU.shape[0]
     scale = 0.0
     for i in range(n):
         for j in range(n):
             scale = max(scale, abs(LU[i, j]))
     if not np.isfinite(scale):
-        return X, False
+        return False
     for col in range(n):
         piv = col
         for i in range(col + 1, n):
             if abs(LU[i, col]) > abs(LU[piv, col]):
                 piv = i
         if abs(LU[piv, col]) <= 1e-14 * scale or LU[piv, col] == 0.0:
-            return X, False
+            return False
         if piv != col:
             for j in range(n):
                 LU[col, j], LU[piv, j] = LU[piv, j], LU[col, j]
@@ -304,4 +322,4 @@ def gauss_solve(A, B):
             for k in range(col + 1, n):
                 acc -= LU[col, k] * X[k, j]
             X[col, j] = acc / LU[col, col]
-    return X, True
+    return True

@@ -334,7 +334,7 @@ def _run_compiled(system, x0, grid, theta, tol, newton, newton_tol, max_newton, 
     bounds = _numba_bounds(system.law)
     has_args = system.args is not None
     if linear:
-        loop, tabulate = core.specialise("lti", {}, has_args=has_args, bounds=bounds)
+        loop, tabulate = core.specialise("lti_scalar" if m == 1 else "lti", {}, has_args=has_args, bounds=bounds)
     else:
         loop, tabulate = core.specialise("nonlinear", _model_functions(system), has_args=has_args,
                                          constant_G=system._G_const is not None, bounds=bounds)
