@@ -12,7 +12,7 @@ from .errors import BackendNotAvailable, BackendRejected, NonsmoothError, Proble
 from .laws import Complementarity, Law, Relay, Sign, Stack, Stiction
 from .onestep import BoxVI, OneStepResult, Status, natural_residual, solve_lcp, solve_relay
 from .registry import Problem, get_problem, list_problems
-from .results import Event, SimulationResult
+from .results import Event, RunStatus, SimulationResult
 from .methods import simulate
 from .sweep import SweepResult, sweep
 from .systems import LinearSystem, NonlinearSystem
@@ -22,7 +22,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "BackendNotAvailable", "BackendRejected", "BoxVI", "Complementarity", "Event", "FilippovSystem", "Law", "LinearSystem",
-    "NonlinearSystem", "NonsmoothError", "OneStepResult", "Problem", "ProblemError", "Relay", "SimulationResult",
+    "NonlinearSystem", "NonsmoothError", "OneStepResult", "Problem", "ProblemError", "Relay", "RunStatus", "SimulationResult",
     "Sign", "SolverError", "Stack", "Status", "Stiction", "backends", "get_problem", "list_problems",
     "natural_residual", "simulate", "solve_lcp", "solve_relay", "sweep", "SweepResult",
 ]

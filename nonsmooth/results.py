@@ -101,12 +101,22 @@ class SimulationResult:
         r = self.residual[np.isfinite(self.residual)]
         return float(r.max()) if r.size else float("nan")
 
+    def _loop_line(self) -> list[str]:
+        loop = self.extras.get("loop")
+        if loop == "compiled":
+            return ["loop        compiled (numba; compiled=False runs the numpy loop with any backend)"]
+        if loop == "numpy":
+            reason = self.extras.get("loop_reason", "")
+            return [f"loop        numpy ({reason})" if reason else "loop        numpy"]
+        return []
+
     def summary(self) -> str:
         """A few lines for humans (used by the command line)."""
         lines = [
             f"method      {self.method}  (backend {self.backend})",
             f"status      {self.status}{': ' + self.message if self.message else ''}",
             f"steps       {self.n_steps}  (saved {self.t.size})",
+            *self._loop_line(),
             f"max residual {self.max_residual:.2e}",
             f"wall time   {self.wall_time:.3f} s"
             + (f"  (of which {self.extras['compile_time']:.3f} s numba compile / cache load)"

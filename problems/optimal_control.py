@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from nonsmooth.errors import ProblemError
@@ -63,6 +64,47 @@ def optimal_time(x) -> float:
     return float(np.asarray(x, dtype=float)[1])
 
 
+# -- the dynamics in Lur'e form, module-level numba functions (the compiled loop runs them) -------------
+
+
+@numba.njit(cache=True)
+def f(t, x):
+    """``x' = G(x) λ`` only: no drift."""
+    return np.zeros(2)
+
+
+@numba.njit(cache=True)
+def jac_f(t, x):
+    """``∂f/∂x = 0``."""
+    return np.zeros((2, 2))
+
+
+@numba.njit(cache=True)
+def G(t, x):
+    """``(−x2, 1)ᵀ``: ``x1' = −x2 λ``, ``x2' = λ`` with ``λ = −u``."""
+    out = np.empty((2, 1))
+    out[0, 0] = -x[1]
+    out[1, 0] = 1.0
+    return out
+
+
+@numba.njit(cache=True)
+def g(t, x):
+    """The switching function ``σ = x1 − x2²/2``."""
+    out = np.empty(1)
+    out[0] = x[0] - 0.5 * x[1] ** 2
+    return out
+
+
+@numba.njit(cache=True)
+def jac_g(t, x):
+    """``∂σ/∂x = (1, −x2)``."""
+    out = np.empty((1, 2))
+    out[0, 0] = 1.0
+    out[0, 1] = -x[1]
+    return out
+
+
 def optimal_control(*, x0=None, t_span=None) -> Problem:
     r"""Time-optimal synthesis ``x1' = x2 u1``, ``x2' = u2``, ``|u1|, |u2| ≤ 1``, in the first quadrant.
 
@@ -99,19 +141,7 @@ def optimal_control(*, x0=None, t_span=None) -> Problem:
     ``optimal_velocity``, ``optimal_time``, ``rest_point(x0)``.
     """
     x0 = initial_state(x0, (2.0, 1.0), 2)
-
-    def G(t, x):
-        return np.array([[-x[1]], [1.0]])
-
-    system = NonlinearSystem(
-        f=lambda t, x: np.zeros(2),
-        G=G,
-        g=lambda t, x: np.array([x[0] - 0.5 * x[1] ** 2]),
-        law=Sign(),
-        jac_f=lambda t, x: np.zeros((2, 2)),
-        jac_g=lambda t, x: np.array([[1.0, -x[1]]]),
-        name="optimal_control",
-    )
+    system = NonlinearSystem(f=f, G=G, g=g, law=Sign(), jac_f=jac_f, jac_g=jac_g, name="optimal_control")
     try:
         rest = filippov_rest_point(x0)
     except ProblemError:

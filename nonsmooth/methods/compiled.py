@@ -128,6 +128,9 @@ def run(k0, k1, grid, opts, data, p, tab, carry, rec):
                                     ta, te, theta, x_free, qs, H_work, M_work, J_work, rhs_work)
             if code != OK:
                 return code, k
+            for i in range(m):
+                if not np.isfinite(qs[i]):
+                    return NONFINITE_STATE, k
             first = counters[COUNT_HAVE_MODE] == 0
             solved, amb, iters = solve_step(Ms, qs, lbs, ubs, slbs, subs, r, lam_i, mode_i, first, counters)
             counters[COUNT_HAVE_MODE] = 1

@@ -206,9 +206,12 @@ def run(provider, solver, tables, grid, theta, newton_tol, max_newton, rec, x, l
             total, converged, it = 0, False, 0
             while it < max_newton:
                 it += 1
-                code, x_free, H, W, q, key = provider.linearise(k, tk, tk1, hk, x, xi, lam_i, explicit, inputs)
+                with np.errstate(over="ignore", invalid="ignore"):
+                    code, x_free, H, W, q, key = provider.linearise(k, tk, tk1, hk, x, xi, lam_i, explicit, inputs)
                 if code != OK:
                     return code, k, ""
+                if not (np.all(np.isfinite(x_free)) and np.all(np.isfinite(q))):
+                    return NONFINITE_STATE, k, ""
                 code, residual, iters, amb, msg = solver.solve(W, q, bounds_rows, r, lam_i, mode_i, counters[1] == 0, key)
                 counters[1] = 1
                 total += iters

@@ -294,12 +294,12 @@ def _choose_loop(system, m, monotone, backend, backend_options, compiled) -> tup
         if not can:
             return False, why
         if backend != "auto" or backend_options:
-            return False, f"backend={backend!r} runs in the numpy loop"
+            return False, f"backend={backend!r} runs in the numpy loop; backend='auto' runs the compiled one"
         if not (linear or _numba_model(system)):
             return False, "f/g are plain Python functions (numba functions run compiled; or pass compiled=True)"
         return True, ""
     if not compiled:
-        return False, "compiled=False"
+        return False, "compiled=False; the default (compiled=None) runs the compiled loop"
     if not can:
         raise ProblemError(f"compiled=True is not possible here: {why}")
     if backend not in COMPILED_BACKENDS or (backend == "closed_form" and m > 1):

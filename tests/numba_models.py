@@ -1,0 +1,62 @@
+"""Numba model functions for the step-core tests (module level, so the compiled loop can cache them).
+
+A pendulum-like oscillator with dry friction and a parameter vector
+``p = (k, c, friction)``: ``x1' = x2``, ``x2' = −k sin x1 − c x2 − λ``,
+``λ ∈ friction · Sign(x2)``.
+"""
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True)
+def f(t, x, p):
+    out = np.empty(2)
+    out[0] = x[1]
+    out[1] = -p[0] * np.sin(x[0]) - p[1] * x[1]
+    return out
+
+
+@numba.njit(cache=True)
+def g(t, x, p):
+    out = np.empty(1)
+    out[0] = x[1]
+    return out
+
+
+@numba.njit(cache=True)
+def lb(t, p):
+    return -p[2]
+
+
+@numba.njit(cache=True)
+def ub(t, p):
+    return p[2]
+
+
+@numba.njit(cache=True)
+def f_no_args(t, x):
+    out = np.empty(2)
+    out[0] = x[1]
+    out[1] = -np.sin(x[0])
+    return out
+
+
+@numba.njit(cache=True)
+def g_no_args(t, x):
+    out = np.empty(1)
+    out[0] = x[1]
+    return out
+
+
+@numba.njit(cache=True)
+def f_wrong_shape(t, x, p):
+    return np.zeros(3)
+
+
+@numba.njit(cache=True)
+def f_nan_after_one(t, x, p):
+    out = np.empty(2)
+    out[0] = x[1]
+    out[1] = np.nan if t > 1.0 else -x[0]
+    return out

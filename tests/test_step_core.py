@@ -1,0 +1,190 @@
+"""The one step core: compiled and numpy loops agree, parameters are data, the compiled loop is cached,
+time-dependent inputs, bounded caches, and errors that name the cause."""
+
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import nonsmooth as ns
+from nonsmooth.methods import compiled as core
+from nonsmooth.methods import stepping
+
+HERE = Path(__file__).resolve().parent
+numba_models = pytest.importorskip("numba_models")
+
+
+def friction_oscillator(p=(1.0, 0.1, 0.3)):
+    """A pendulum with dry friction, parameters as data (tests/numba_models.py)."""
+    return ns.NonlinearSystem(f=numba_models.f, G=[[0.0], [-1.0]], g=numba_models.g,
+                              law=ns.Relay(numba_models.lb, numba_models.ub), args=p)
+
+
+def complementarity_m2():
+    """A passive LTI complementarity system with m = 2 (compiled m > 1: previous mode, then Lemke)."""
+    A = np.array([[0.0, 1.0], [-1.0, -0.1]])
+    B = np.array([[0.0, 0.0], [1.0, -1.0]])
+    return ns.LinearSystem(A, B, B.T.copy(), ns.Complementarity(), D=0.1 * np.eye(2))
+
+
+CASES = {
+    "watt": lambda: ns.get_problem("watt", t_span=(0.0, 10.0)),
+    "chua": lambda: ns.get_problem("chua", t_span=(0.0, 2.0)),
+    "drill": lambda: ns.get_problem("drill", t_span=(0.0, 5.0)),
+    "optimal_control": lambda: ns.get_problem("optimal_control", t_span=(0.0, 2.0)),
+    "stiction": lambda: ns.get_problem("stiction", t_span=(0.0, 10.0)),
+    "args": lambda: (friction_oscillator(), [1.0, 0.0], (0.0, 10.0)),
+    "complementarity_m2": lambda: (complementarity_m2(), [1.0, 0.0], (0.0, 10.0)),
+}
+
+
+def _case(name):
+    made = CASES[name]()
+    if isinstance(made, ns.Problem):
+        return made.system, made.x0, made.t_span
+    return made
+
+
+@pytest.mark.parametrize("theta", [1.0, 0.5])
+@pytest.mark.parametrize("name", list(CASES))
+def test_compiled_and_numpy_loops_give_the_same_trajectory(name, theta):
+    system, x0, t_span = _case(name)
+    h = 1e-2 if name in ("stiction", "args", "complementarity_m2") else 1e-3
+    a = ns.simulate(system, x0, t_span, h=h, theta=theta)
+    b = ns.simulate(system, x0, t_span, h=h, theta=theta, compiled=False)
+    assert a.extras["loop"] == "compiled" and b.extras["loop"] == "numpy"
+    assert a.success and b.success
+    linear = getattr(system, "is_linear", False)
+    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-12 if linear else 1e-10)
+    np.testing.assert_allclose(a.lam[1:], b.lam[1:], rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(a.mode[1:], b.mode[1:])
+
+
+def test_m_gt_1_steps_start_from_the_previous_mode():
+    r = ns.simulate(complementarity_m2(), [1.0, 0.0], (0.0, 10.0), h=1e-2)
+    held, lemke = r.extras["previous_mode_held"], r.extras["lemke_calls"]
+    assert held + lemke == r.n_steps and lemke >= 1
+    assert held > 0.9 * r.n_steps  # the mode changes at a few steps only
+
+
+def test_parameters_are_data_a_new_value_compiles_nothing():
+    base = friction_oscillator((1.0, 0.1, 0.3))
+    a = ns.simulate(base, [1.0, 0.0], (0.0, 5.0), h=1e-2)
+    known = len(core._SPECIALISED)
+    b = ns.simulate(base.with_args((2.0, 0.1, 0.05)), [1.0, 0.0], (0.0, 5.0), h=1e-2)
+    assert len(core._SPECIALISED) == known and b.extras["compile_time"] == 0.0
+    assert np.max(np.abs(a.x - b.x)) > 1e-2  # the parameters did change the trajectory
+    c = ns.simulate(base.with_args((2.0, 0.1, 0.05)), [1.0, 0.0], (0.0, 5.0), h=1e-2, compiled=False)
+    np.testing.assert_allclose(b.x, c.x, rtol=0, atol=1e-10)
+
+
+def test_a_registered_problem_with_new_parameters_reuses_the_compiled_loop():
+    ns.simulate(ns.get_problem("drill", t_span=(0.0, 2.0)), h=1e-3)
+    known = len(core._SPECIALISED)
+    r = ns.simulate(ns.get_problem("drill", c=0.7, gamma1=0.5, t_span=(0.0, 2.0)), h=1e-3)
+    assert r.success and len(core._SPECIALISED) == known and r.extras["compile_time"] == 0.0
+
+
+def test_a_second_process_loads_the_compiled_loop_from_the_cache():
+    script = textwrap.dedent("""
+        import nonsmooth as ns
+        from nonsmooth.methods import compiled as core
+        r = ns.simulate(ns.get_problem("drill", c=0.7, t_span=(0.0, 1.0)), h=1e-3)
+        loops = [loop for loop, _ in core._SPECIALISED.values()]
+        print(r.extras["loop"], sum(sum(l.stats.cache_hits.values()) for l in loops),
+              sum(sum(l.stats.cache_misses.values()) for l in loops))
+    """)
+    outs = [subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, check=True)
+            for _ in range(2)]
+    loop, hits, misses = outs[1].stdout.split()
+    assert loop == "compiled" and int(hits) >= 1 and int(misses) == 0, outs[1].stdout
+
+
+def test_time_dependent_inputs_keep_the_lti_path():
+    A = np.array([[0.0, 1.0], [-1.0, -0.2]])
+    B, C = np.array([[0.0], [-1.0]]), np.array([[0.0, 1.0]])
+    const = ns.LinearSystem(A, B, C, ns.Sign(), a=[0.0, 0.5], e=[0.1])
+    timed_const = ns.LinearSystem(A, B, C, ns.Sign(), a=lambda t: np.array([0.0, 0.5]), e=lambda t: np.array([0.1]))
+    x0, span = [1.0, 0.0], (0.0, 50.0)  # 5000 steps: more than one chunk of tables
+    r0 = ns.simulate(const, x0, span, h=1e-2)
+    r1 = ns.simulate(timed_const, x0, span, h=1e-2)
+    assert r1.extras["loop"] == "compiled"
+    np.testing.assert_allclose(r1.x, r0.x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r1.y, r0.y, rtol=0, atol=1e-12)
+    source = ns.LinearSystem(A, B, C, ns.Sign(), a=lambda t: np.array([0.0, 2.0 * np.sin(3.0 * t)]))
+    for theta in (1.0, 0.5):
+        a = ns.simulate(source, x0, span, h=1e-2, theta=theta)
+        b = ns.simulate(source, x0, span, h=1e-2, theta=theta, compiled=False)
+        np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-12)
+        assert np.ptp(a.x[-1000:, 1]) > 0.1  # the source keeps it moving
+
+
+def test_a_time_dependent_input_with_args():
+    A = np.array([[-1.0]])
+    system = ns.LinearSystem(A, [[-1.0]], [[1.0]], ns.Sign(), a=lambda t, p: np.array([p[0]]), args=[3.0])
+    r = ns.simulate(system, [0.0], (0.0, 40.0), h=1e-2)
+    assert r.x[-1, 0] == pytest.approx(2.0, abs=1e-9)  # x' = −x + 3 − 1 at rest: x = 2
+
+
+def test_the_prepared_problem_cache_is_bounded():
+    solver = stepping.StepSolver(ns.backends.get_backend("lemke"), 1e-9, True, -np.ones(1))
+    lam, mode = np.zeros(1), np.zeros(1, dtype=np.int8)
+    for k in range(50):
+        b = np.array([[1.0 + k]])
+        solver.solve(np.array([[-1.0]]), np.array([0.3]), (-b, b, -b, b), 0, lam, mode, k == 0, "main")
+    assert len(solver._prepared) == stepping.PREPARED_CACHE_SIZE
+
+
+def test_compiled_true_refuses_what_it_cannot_honour():
+    system = complementarity_m2()
+    with pytest.raises(ns.ProblemError, match="closed_form"):
+        ns.simulate(system, [1.0, 0.0], (0.0, 1.0), h=1e-2, backend="closed_form", compiled=True)
+    with pytest.raises(ns.ProblemError, match="backend_options"):
+        ns.simulate(system, [1.0, 0.0], (0.0, 1.0), h=1e-2, backend="lemke", backend_options={"max_pivots": 5},
+                    compiled=True)
+    r = ns.simulate(system, [1.0, 0.0], (0.0, 1.0), h=1e-2, backend="lemke", backend_options={"max_pivots": 50})
+    assert r.extras["loop"] == "numpy" and "backend='lemke'" in r.extras["loop_reason"] and r.backend == "lemke"
+
+
+def test_bad_model_functions_are_named_before_the_run():
+    with pytest.raises(ns.ProblemError, match=r"f\(t, x\) must return shape \(2,\)"):
+        ns.simulate(ns.NonlinearSystem(numba_models.f_wrong_shape, [[0.0], [-1.0]], numba_models.g, ns.Sign(),
+                                       args=[1.0, 0.1, 0.3]), [1.0, 0.0], (0.0, 1.0), h=1e-2)
+    with pytest.raises(ns.ProblemError, match=r"^f\(t, x\)"):  # takes p, but the system has no args
+        ns.simulate(ns.NonlinearSystem(numba_models.f, [[0.0], [-1.0]], numba_models.g, ns.Sign()),
+                    [1.0, 0.0], (0.0, 1.0), h=1e-2)
+    with pytest.raises(ns.ProblemError, match=r"^f\(t, x, p\)"):
+        ns.simulate(ns.NonlinearSystem(numba_models.f_no_args, [[0.0], [-1.0]], numba_models.g_no_args, ns.Sign(),
+                                       args=[1.0]), [1.0, 0.0], (0.0, 1.0), h=1e-2)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_model_function_returning_nan_stops_the_run_naming_step_and_time(compiled):
+    system = ns.NonlinearSystem(numba_models.f_nan_after_one, [[0.0], [-1.0]], numba_models.g, ns.Sign(),
+                                args=[0.0])
+    r = ns.simulate(system, [1.0, 0.0], (0.0, 2.0), h=0.01, compiled=compiled, throw=False)
+    assert not r.success and r.status == ns.RunStatus.NONFINITE
+    assert "step 100 " in r.message and "t = 1.01" in r.message
+    assert r.t[-1] == pytest.approx(1.0) and np.all(np.isfinite(r.x))
+    with pytest.raises(ns.SolverError, match="NaN or inf"):
+        ns.simulate(system, [1.0, 0.0], (0.0, 2.0), h=0.01, compiled=compiled)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_diverging_run_is_never_a_success(compiled):
+    """Explicit Euler far beyond its stability limit: the states overflow to inf, then NaN."""
+    system = ns.LinearSystem(A=[[1, -5], [5, 1]], B=[[-1], [0]], C=[[1, 0]], law=ns.Sign())
+    r = ns.simulate(system, [1.0, 0.0], (0.0, 2000.0), h=0.5, theta=0.0, compiled=compiled, throw=False)
+    assert not r.success and r.status == "nonfinite" and r.n_steps < 4000
+    assert np.all(np.isfinite(r.x))
+
+
+def test_a_diverging_m2_run_is_never_a_success():
+    A = np.array([[1.0, -5.0], [5.0, 1.0]])
+    system = ns.LinearSystem(A, np.eye(2), np.eye(2), ns.Sign())
+    for compiled in (True, False):
+        r = ns.simulate(system, [1.0, 0.0], (0.0, 2000.0), h=0.5, theta=0.0, compiled=compiled, throw=False)
+        assert r.status == "nonfinite" and not r.success, (compiled, r.status)
