@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 test: install
 	$(BIN)/python -m pytest -q
 
-# The quick loop while editing: no slow convergence studies, no Sphinx build (markers in pyproject.toml).
+# The quick loop while editing: no slow convergence studies, no Sphinx build (markers in tests/conftest.py).
 test-fast: install
 	$(BIN)/python -m pytest -q -m "not slow and not docs"
 
