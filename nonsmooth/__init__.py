@@ -10,7 +10,8 @@ from . import backends
 from .filippov import FilippovSystem
 from .errors import BackendNotAvailable, BackendRejected, NonsmoothError, ProblemError, SolverError
 from .laws import Complementarity, Law, Relay, Sign, Stack, Stiction
-from .onestep import BoxVI, OneStepResult, Status, natural_residual, solve_lcp, solve_relay
+from .onestep import BoxVI, OneStepResult, Status, natural_residual
+from .solve import solve_lcp, solve_relay
 from .registry import Problem, get_problem, list_problems
 from .results import Event, RunStatus, SimulationResult
 from .methods import simulate

@@ -29,6 +29,8 @@ from typing import Any, Sequence
 import numpy as np
 
 from .errors import NonsmoothError, ProblemError
+from .results import write_result
+from .sweep import OUTCOMES
 
 PROG = "nonsmooth"
 
@@ -152,27 +154,6 @@ def _use_agg() -> None:
         matplotlib.use("Agg")
 
 
-def write_result(res, path: str) -> str:
-    """Write a SimulationResult to ``.npz`` (all arrays) or ``.csv`` (t, x, λ, y, mode, residual)."""
-    path = os.fspath(path)
-    directory = os.path.dirname(path)
-    if directory:
-        os.makedirs(directory, exist_ok=True)
-    if path.endswith(".npz"):
-        np.savez_compressed(path, t=res.t, x=res.x, lam=res.lam, y=res.y, mode=res.mode, residual=res.residual,
-                            iterations=res.iterations, newton_iterations=res.newton_iterations,
-                            ambiguous=res.ambiguous, status=res.status, method=res.method, backend=res.backend)
-    elif path.endswith(".csv"):
-        n, m = res.x.shape[1], res.lam.shape[1]
-        names = (["t"] + [f"x{i + 1}" for i in range(n)] + [f"lam{j + 1}" for j in range(m)]
-                 + [f"y{j + 1}" for j in range(m)] + [f"mode{j + 1}" for j in range(m)] + ["residual"])
-        data = np.column_stack([res.t, res.x, res.lam, res.y, res.mode.astype(float), res.residual])
-        np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
-    else:
-        raise ProblemError(f"--out must end in .npz or .csv, got {path!r}")
-    return path
-
-
 # --------------------------------------------------------------------------- commands
 
 
@@ -265,6 +246,8 @@ def cmd_simulate(args) -> int:
 
     p, t_span = _problem_and_span(args)
     opts = _method_options(args, t_span)
+    if args.out and not args.out.endswith((".npz", ".csv")):  # checked before the run, not after it
+        raise ProblemError(f"--out must end in .npz or .csv, got {args.out!r}")
     print(f"{p.name}: {p.description}")
     print("options     " + ", ".join(f"{k} = {_format_value(v)}" for k, v in opts.items())
           + f", t_span = {_format_value(t_span)}")
@@ -387,31 +370,6 @@ def parse_grid(items: Sequence[str] | None) -> dict[str, np.ndarray]:
     if not out:
         raise ProblemError("sweep needs at least one --grid NAME=...")
     return out
-
-
-def outcome_status(problem, result) -> str:
-    """Sweep outcome: the run's status (``success``, ``step_failed``, ...)."""
-    return result.status
-
-
-def outcome_final_mode(problem, result) -> str:
-    """Sweep outcome: where the first law component ends: ``lower``, ``sliding/stuck`` or ``upper``."""
-    return {-1: "lower", 0: "sliding/stuck", 1: "upper"}[int(result.mode[-1, 0])]
-
-
-def outcome_settled(problem, result) -> str:
-    """Sweep outcome: ``settled`` if the state moved less than 1e-5 (relative) over the last tenth, else ``moving``."""
-    tail = result.x[result.t >= result.t[0] + 0.9 * (result.t[-1] - result.t[0])]
-    spread = np.max(np.abs(tail - tail[-1])) if tail.size else np.inf
-    return "settled" if spread <= 1e-5 * (1.0 + np.max(np.abs(tail[-1]))) else "moving"
-
-
-def outcome_regime(problem, result) -> str:
-    """Sweep outcome: settled or moving, and the final mode (e.g. ``settled, sliding/stuck``)."""
-    return f"{outcome_settled(problem, result)}, {outcome_final_mode(problem, result)}"
-
-
-OUTCOMES = {"regime": outcome_regime, "settled": outcome_settled, "mode": outcome_final_mode, "status": outcome_status}
 
 
 def cmd_sweep(args) -> int:

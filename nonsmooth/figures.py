@@ -473,7 +473,7 @@ def demo(out, *, quick: bool = False, progress: Callable[[str], None] | None = N
     Returns the paths written.
     """
     from . import plot
-    from .cli import write_result
+    from .results import write_result
     from .compare import compare_backends
 
     os.makedirs(out, exist_ok=True)

@@ -7,10 +7,13 @@ every component. Per-step statistics are arrays aligned with the saved grid.
 from __future__ import annotations
 
 import enum
+import os
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
+from .errors import ProblemError
 
 #: Mode codes per component (``SimulationResult.mode``).
 MODE_LOWER = -1  #: λ at its lower bound (relay: y < 0 side; complementarity: λ = 0)
@@ -125,3 +128,24 @@ class SimulationResult:
             f"final x     {np.array2string(self.x[-1], precision=6)}",
         ]
         return "\n".join(lines)
+
+
+def write_result(res, path: str) -> str:
+    """Write a SimulationResult to ``.npz`` (all arrays) or ``.csv`` (t, x, λ, y, mode, residual)."""
+    path = os.fspath(path)
+    directory = os.path.dirname(path)
+    if directory:
+        os.makedirs(directory, exist_ok=True)
+    if path.endswith(".npz"):
+        np.savez_compressed(path, t=res.t, x=res.x, lam=res.lam, y=res.y, mode=res.mode, residual=res.residual,
+                            iterations=res.iterations, newton_iterations=res.newton_iterations,
+                            ambiguous=res.ambiguous, status=res.status, method=res.method, backend=res.backend)
+    elif path.endswith(".csv"):
+        n, m = res.x.shape[1], res.lam.shape[1]
+        names = (["t"] + [f"x{i + 1}" for i in range(n)] + [f"lam{j + 1}" for j in range(m)]
+                 + [f"y{j + 1}" for j in range(m)] + [f"mode{j + 1}" for j in range(m)] + ["residual"])
+        data = np.column_stack([res.t, res.x, res.lam, res.y, res.mode.astype(float), res.residual])
+        np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
+    else:
+        raise ProblemError(f"the output path must end in .npz or .csv, got {path!r}")
+    return path

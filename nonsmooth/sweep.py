@@ -129,3 +129,31 @@ def sweep(problem: str, grid: dict[str, Any], *, simulate_options: dict | None =
     for idx, v in zip(indices, vals):
         outcomes[idx] = v
     return SweepResult(problem, names, values, outcomes, failures, executor, wall)
+
+
+# -- built-in outcomes (module-level, so picklable for the parallel executors) ---------------------------
+
+
+def outcome_status(problem, result) -> str:
+    """Sweep outcome: the run's status (``success``, ``step_failed``, ...)."""
+    return result.status
+
+
+def outcome_final_mode(problem, result) -> str:
+    """Sweep outcome: where the first law component ends: ``lower``, ``sliding/stuck`` or ``upper``."""
+    return {-1: "lower", 0: "sliding/stuck", 1: "upper"}[int(result.mode[-1, 0])]
+
+
+def outcome_settled(problem, result) -> str:
+    """Sweep outcome: ``settled`` if the state moved less than 1e-5 (relative) over the last tenth, else ``moving``."""
+    tail = result.x[result.t >= result.t[0] + 0.9 * (result.t[-1] - result.t[0])]
+    spread = np.max(np.abs(tail - tail[-1])) if tail.size else np.inf
+    return "settled" if spread <= 1e-5 * (1.0 + np.max(np.abs(tail[-1]))) else "moving"
+
+
+def outcome_regime(problem, result) -> str:
+    """Sweep outcome: settled or moving, and the final mode (e.g. ``settled, sliding/stuck``)."""
+    return f"{outcome_settled(problem, result)}, {outcome_final_mode(problem, result)}"
+
+
+OUTCOMES = {"regime": outcome_regime, "settled": outcome_settled, "mode": outcome_final_mode, "status": outcome_status}
