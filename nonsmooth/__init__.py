@@ -7,14 +7,14 @@ interchangeable backend.
 """
 
 from . import backends
-from .filippov import FilippovSystem
 from .errors import BackendNotAvailable, BackendRejected, NonsmoothError, ProblemError, SolverError
+from .filippov import FilippovSystem
 from .laws import Complementarity, Law, Relay, Sign, Stack, Stiction
+from .methods import simulate
 from .onestep import BoxVI, OneStepResult, Status, natural_residual
-from .solve import solve_lcp, solve_relay
 from .registry import Problem, get_problem, list_problems
 from .results import Event, RunStatus, SimulationResult
-from .methods import simulate
+from .solve import solve_lcp, solve_relay
 from .sweep import SweepResult, sweep
 from .systems import LinearSystem, NonlinearSystem
 
@@ -22,8 +22,10 @@ __version__ = "0.1.0"
 
 
 __all__ = [
-    "BackendNotAvailable", "BackendRejected", "BoxVI", "Complementarity", "Event", "FilippovSystem", "Law", "LinearSystem",
-    "NonlinearSystem", "NonsmoothError", "OneStepResult", "Problem", "ProblemError", "Relay", "RunStatus", "SimulationResult",
+    "BackendNotAvailable", "BackendRejected", "BoxVI", "Complementarity", "Event", "FilippovSystem", "Law",
+    "LinearSystem",
+    "NonlinearSystem", "NonsmoothError", "OneStepResult", "Problem", "ProblemError", "Relay", "RunStatus",
+    "SimulationResult",
     "Sign", "SolverError", "Stack", "Status", "Stiction", "backends", "get_problem", "list_problems",
     "natural_residual", "simulate", "solve_lcp", "solve_relay", "sweep", "SweepResult",
 ]

@@ -473,8 +473,8 @@ def demo(out, *, quick: bool = False, progress: Callable[[str], None] | None = N
     Returns the paths written.
     """
     from . import plot
-    from .results import write_result
     from .compare import compare_backends
+    from .results import write_result
 
     os.makedirs(out, exist_ok=True)
     say = progress or (lambda text: None)

@@ -90,7 +90,7 @@ class Law:
         return False
 
     def at(self, t: float, args=None) -> "Law":
-        """This law with time-dependent bounds evaluated at ``t`` (callables get ``args`` when given)."""
+        """The law with time-dependent bounds evaluated at ``t`` (callables get ``args`` when given)."""
         return self
 
     def arrays(self, m: int, t: float = 0.0, args=None) -> LawArrays:
@@ -298,32 +298,33 @@ class Stack(Law):
 
     def __post_init__(self):
         laws = tuple(self.laws)
-        if not laws or not all(isinstance(l, Law) for l in laws):
+        if not laws or not all(isinstance(law, Law) for law in laws):
             raise ProblemError("Stack needs a non-empty sequence of laws")
         object.__setattr__(self, "laws", laws)
 
     @property
     def size(self) -> int:  # type: ignore[override]
-        return sum(l.size or 1 for l in self.laws)
+        return sum(law.size or 1 for law in self.laws)
 
     @property
     def is_time_dependent(self) -> bool:
-        return any(l.is_time_dependent for l in self.laws)
+        return any(law.is_time_dependent for law in self.laws)
 
     def at(self, t: float, args=None) -> "Stack":
-        return Stack(tuple(l.at(t, args) for l in self.laws)) if self.is_time_dependent else self
+        return Stack(tuple(law.at(t, args) for law in self.laws)) if self.is_time_dependent else self
 
     def arrays(self, m: int, t: float = 0.0, args=None) -> LawArrays:
         self._check_size(m)
-        parts = [l.arrays(l.size or 1, t, args) for l in self.laws]
-        return LawArrays(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("sign", "lb", "ub", "static_lb", "static_ub")))
+        parts = [law.arrays(law.size or 1, t, args) for law in self.laws]
+        fields = ("sign", "lb", "ub", "static_lb", "static_ub")
+        return LawArrays(*(np.concatenate([getattr(p, f) for p in parts]) for f in fields))
 
     def filippov(self) -> "Stack":
-        return Stack(tuple(l.filippov() for l in self.laws))
+        return Stack(tuple(law.filippov() for law in self.laws))
 
     def regularized(self, eps: float):
-        phis = [l.regularized(eps) for l in self.laws]
-        sizes = [l.size or 1 for l in self.laws]
+        phis = [law.regularized(eps) for law in self.laws]
+        sizes = [law.size or 1 for law in self.laws]
         splits = np.cumsum(sizes)[:-1]
 
         def phi(y, t: float = 0.0, args=None):
@@ -338,4 +339,5 @@ def as_law(law: Law | Sequence[Law]) -> Law:
         return law
     if isinstance(law, (list, tuple)):
         return Stack(tuple(law))
-    raise ProblemError(f"law must be a Law (Relay, Sign(), Complementarity(), Stiction, Stack) or a list of them, got {law!r}")
+    raise ProblemError(f"law must be a Law (Relay, Sign(), Complementarity(), Stiction, Stack) or a list of them, "
+                       f"got {law!r}")

@@ -31,6 +31,5 @@ The policy, the classification and the residual are implemented once, in
 
 from __future__ import annotations
 
-
 #: ``|w_i| ≤ ZERO_TOL (1 + ‖q‖∞)`` counts as ``w_i = 0`` (shared with the compiled loops).
 ZERO_TOL = 1e-11

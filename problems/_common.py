@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from nonsmooth._validate import as_vector, positive
+from nonsmooth._validate import as_vector, check_t_span, positive
 from nonsmooth.errors import ProblemError
-from nonsmooth._validate import check_t_span
 
 __all__ = ["initial_state", "time_span", "positive", "nonnegative", "real"]
 

@@ -150,7 +150,8 @@ def theorem_conditions(*, a: float, c: float, M: float, gamma0: float, gamma1: f
     return {
         "gamma0 < a/2": gamma0 < a / 2,
         "gamma1 < min(a/2, 2c^2)": gamma1 < min(a / 2, 2 * c * c),
-        "3(M^2+2M)gamma1^2 - 8c^2 gamma1 + 3ac^2 >= 0": 3 * (M * M + 2 * M) * gamma1**2 - 8 * c * c * gamma1 + 3 * a * c * c >= 0,
+        "3(M^2+2M)gamma1^2 - 8c^2 gamma1 + 3ac^2 >= 0":
+            3 * (M * M + 2 * M) * gamma1**2 - 8 * c * c * gamma1 + 3 * a * c * c >= 0,
     }
 
 
@@ -269,7 +270,8 @@ def drill(
             "equilibrium_before": equilibrium(gamma0, a, c),
             "equilibrium_after": equilibrium(gamma1, a, c) if gamma1 < a / 2 else None,
             "sliding_equilibrium": sliding_equilibrium(gamma1, a, c, M) if gamma1 >= a / 2 else None,
-            "sliding_region": f"{{s = c, -gamma1/a <= y <= M gamma1/a}} = {{s = {c:g}, {-gamma1 / a:g} <= y <= {M * gamma1 / a:g}}}",
+            "sliding_region": "{s = c, -gamma1/a <= y <= M gamma1/a} = "
+                              f"{{s = {c:g}, {-gamma1 / a:g} <= y <= {M * gamma1 / a:g}}}",
             "theorem_conditions": conditions,
             "theorem_holds": all(conditions.values()),
             "corollary_conditions": corollary_conditions(a=a, c=c, gamma1=gamma1),

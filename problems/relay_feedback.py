@@ -39,7 +39,9 @@ def relay_feedback(
 
     .. math::
 
-        A = \begin{pmatrix} -(2\xi\omega + 1) & 1 & 0 \\ -(2\xi\omega + \omega^2) & 0 & 1 \\ -\omega^2 & 0 & 0 \end{pmatrix},
+        A = \begin{pmatrix} -(2\xi\omega + 1) & 1 & 0 \\
+                            -(2\xi\omega + \omega^2) & 0 & 1 \\
+                            -\omega^2 & 0 & 0 \end{pmatrix},
         \qquad b = \begin{pmatrix} 1 \\ -2\sigma \\ 1 \end{pmatrix},
         \qquad \dot x = A x - b\,\lambda, \quad \lambda \in \operatorname{Sign}(x_1)
 

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from nonsmooth.errors import ProblemError
 from nonsmooth.laws import Stiction
 from nonsmooth.registry import Problem
@@ -57,7 +55,8 @@ def stiction(*, alpha: float = 1.5, k: float = 1.0, x0=None, t_span=None) -> Pro
     .. math::
 
         \dot x_1 = x_2, \qquad \dot x_2 = -k x_1 - \varphi(x_2), \qquad
-        \varphi(\sigma) = \begin{cases} \operatorname{sign}\sigma & \sigma \ne 0 \\ [-\alpha, \alpha] & \sigma = 0 \end{cases}
+        \varphi(\sigma) = \begin{cases} \operatorname{sign}\sigma & \sigma \ne 0 \\
+                                         [-\alpha, \alpha] & \sigma = 0 \end{cases}
 
     (unit mass, dynamic friction 1, static friction ``α > 1``), i.e.
     ``A = [[0, 1], [−k, 0]]``, ``b = (0, −1)ᵀ``, ``c = (0, 1)``, law

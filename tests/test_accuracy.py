@@ -47,7 +47,8 @@ class Case:
 
 CASES = {
     # crossing, sliding onset, exit (to y1 < 0), onset on the rest segment
-    "watt": Case(t_span=(0.0, 12.0), ks=tuple(range(6, 15)), fast_ks=(7, 9), event_ks=(8, 10, 12), event_C=10.0, lam_C=6.0),
+    "watt": Case(t_span=(0.0, 12.0), ks=tuple(range(6, 15)), fast_ks=(7, 9), event_ks=(8, 10, 12), event_C=10.0,
+                 lam_C=6.0),
     # the load jump at τ = 1 to γ1 = 1.2 > a/2 gets the drill stuck (sliding on s = c)
     "drill": Case(params=dict(gamma1=1.2), t_span=(0.0, 10.0), ks=tuple(range(5, 13)), fast_ks=(5, 7),
                   event_ks=(6, 8, 10), event_C=3.0, lam_C=0.5, slow_options=dict(compiled=True)),
@@ -124,7 +125,10 @@ def sliding_multiplier_error(name: str, k: int, slow: bool = False) -> tuple[flo
     dense = ref.extras["dense"]
     mode = res.mode[:, 0]
     switches = np.r_[[ev.t for ev in ref.events], res.t[np.flatnonzero(mode[1:] != mode[:-1]) + 1]]
-    near = (np.min(np.abs(res.t[:, None] - switches[None, :]), axis=1) <= 2.5 * h) if switches.size else np.zeros(res.t.size, bool)
+    if switches.size:
+        near = np.min(np.abs(res.t[:, None] - switches[None, :]), axis=1) <= 2.5 * h
+    else:
+        near = np.zeros(res.t.size, bool)
     on = (mode == MODE_INTERIOR) & (dense.mode(res.t) == MODE_INTERIOR) & ~near
     return float(np.max(np.abs(res.lam[on, 0] - dense.lam(res.t[on]))) / h), int(on.sum())
 
@@ -199,6 +203,7 @@ def test_switching_times_are_order_h(name, capsys):
 def test_sliding_multiplier_is_order_h(name, capsys):
     ks = CASES[name].event_ks
     errs = [sliding_multiplier_error(name, k, slow=True)[0] for k in ks]
-    report(f"{name:15s} max |λ − λ_eq| / h on sliding = " + ", ".join(f"{e:.2f} (h = 2^-{k})" for e, k in zip(errs, ks)),
+    report(f"{name:15s} max |λ − λ_eq| / h on sliding = "
+           + ", ".join(f"{e:.2f} (h = 2^-{k})" for e, k in zip(errs, ks)),
            capsys)
     assert max(errs) <= CASES[name].lam_C

@@ -1,5 +1,8 @@
-"""The one step core: compiled and numpy loops agree, parameters are data, the compiled loop is cached,
-time-dependent inputs, bounded caches, and errors that name the cause."""
+"""The one step core.
+
+Compiled and numpy loops agree, parameters are data, the compiled loop is cached, time-dependent inputs,
+bounded caches, and errors that name the cause.
+"""
 
 import subprocess
 import sys

@@ -283,7 +283,7 @@ def test_compiled_nonlinear_loop_matches_numpy_newton():
     (One system, so the loop is specialised and compiled once in this test.)
     """
     numba = pytest.importorskip("numba")
-    a_, c_, M_ = 2.0, 1.0, 5.0
+    a_, c_ = 2.0, 1.0
     plain = drill()
     system = ns.NonlinearSystem(
         numba.njit(lambda t, x: np.array([a_ * x[1], -c_ * x[1] - x[0] - x[2] * x[0], -c_ * x[2] + x[1] * x[0]])),

@@ -6,8 +6,6 @@ import importlib
 import inspect
 from typing import Any
 
-import numpy as np
-
 from .._validate import as_vector, check_t_span
 from ..errors import ProblemError
 
@@ -67,7 +65,8 @@ def _check_options(method: str, target, options: dict) -> None:
     valid = [p for p, v in params.items() if v.kind is v.KEYWORD_ONLY]
     unknown = sorted(set(options) - set(valid))
     if unknown:
-        raise ProblemError(f"method {method!r} has no option {', '.join(map(repr, unknown))}; its options: {', '.join(valid)}")
+        raise ProblemError(f"method {method!r} has no option {', '.join(map(repr, unknown))}; "
+                           f"its options: {', '.join(valid)}")
     missing = [p for p in valid if params[p].default is params[p].empty and p not in options]
     if missing:
         raise ProblemError(f"method {method!r} needs {', '.join(map(repr, missing))} (no default on purpose)")

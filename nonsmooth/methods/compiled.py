@@ -46,7 +46,6 @@ from collections import namedtuple
 import numba
 import numpy as np
 
-from ..results import MODE_INTERIOR
 from . import kernels
 from .kernels import branch_residual, gauss_solve_inplace, solve_step
 
@@ -187,8 +186,10 @@ def lti_begin(tk, hk, x, p, data, theta, explicit):
 
 def lti_linearise(tk, tk1, hk, last, r, x, xi, lam_i, explicit, p, data, ta, te, theta, x_free, qs, H_work, M_work,
                   J, rhs):
-    """``x_free = P x_k + c_k``, ``q = diag(s)(C x_free + e)`` into the work arrays; ``H = h S B``, ``M = diag(s) W``
-    are the precomputed (constant) ones."""
+    """``x_free = P x_k + c_k`` and ``q = diag(s)(C x_free + e)`` into the work arrays.
+
+    ``H = h S B`` and ``M = diag(s) W`` are the precomputed (constant) ones.
+    """
     P = data.Pl if last else data.P
     c0 = data.c0l if last else data.c0
     Sh = data.Shl if last else data.Sh
@@ -341,8 +342,10 @@ def newton_begin(tk, hk, x, p, data, theta, explicit):
 
 
 def newton_linearise(tk, tk1, hk, last, r, x, xi, lam_i, explicit, p, data, ta, te, theta, x_free, qs, H, Ms, J, rhs):
-    """The step linearised at the iterate ``x^i`` (see the module docstring); code ``SINGULAR`` or
-    ``NONFINITE_MODEL`` when ``J`` is singular or a model function returned NaN/inf."""
+    """The step linearised at the iterate ``x^i`` (see the module docstring).
+
+    Code ``SINGULAR`` or ``NONFINITE_MODEL`` when ``J`` is singular or a model function returned NaN/inf.
+    """
     n = x.shape[0]
     m = lam_i.shape[0]
     fx = F(tk1, xi, lam_i, p, data)

@@ -374,7 +374,8 @@ class _Runner:
                 hits = []
                 for j in range(self.SUBSTEPS):
                     for k, (e, edot, direction, tag) in enumerate(evs):
-                        root = self._root(e, edot, direction, tl, dense, s_grid[j], s_grid[j + 1], vals[j][k], vals[j + 1][k])
+                        root = self._root(e, edot, direction, tl, dense, s_grid[j], s_grid[j + 1], vals[j][k],
+                                          vals[j + 1][k])
                         if root is not None:
                             hits.append((root, k, tag))
                     if hits:
@@ -595,11 +596,13 @@ def simulate_event(
         raise ProblemError(f"integrator must be one of {', '.join(INTEGRATORS)}; got {integrator!r}")
     for name in ("f_at", "G_at", "g_at", "jac_g_at", "law", "dimensions"):
         if not hasattr(system, name):
-            raise ProblemError(f"system must be a LinearSystem, NonlinearSystem or FilippovSystem, got {type(system).__name__}")
+            raise ProblemError("system must be a LinearSystem, NonlinearSystem or FilippovSystem, "
+                               f"got {type(system).__name__}")
     x0 = as_vector(x0, "x0")
     n, m = system.dimensions(x0)
     if m != 1:
-        raise ProblemError(f"the event-driven reference handles one set-valued component (m = 1), this system has m = {m}")
+        raise ProblemError("the event-driven reference handles one set-valued component (m = 1), "
+                           f"this system has m = {m}")
     D = np.asarray(system.D_matrix(1), dtype=float) if hasattr(system, "D_matrix") else np.zeros((1, 1))
     if np.any(D != 0):
         raise ProblemError("the event-driven reference needs D = 0 (y = g(t, x) independent of λ)")
@@ -641,7 +644,8 @@ def simulate_event(
         status, message = stop.status, stop.message
     wall = time.perf_counter() - wall
     if status != "success" and throw:
-        raise SolverError(f"event-driven simulation stopped ({status}): {message} (pass throw=False for the partial result)")
+        raise SolverError(f"event-driven simulation stopped ({status}): {message} "
+                          "(pass throw=False for the partial result)")
     return _result(model, runner, x0, t_eval, status, message, wall)
 
 
@@ -662,7 +666,8 @@ def _result(model, runner, x0, t_eval, status, message, wall) -> SimulationResul
         tls = [p[0] if p[3] is None else min(p[0], p[3]) for p in pts]
         lam = np.array([model.lam(p[2], tl, p[1]) for p, tl in zip(pts, tls)])
     y = np.array([model.y(tl, xi) for tl, xi in zip(tls, x)])
-    residual = np.where(mode == MODE_UPPER, np.maximum(0.0, -y), np.where(mode == MODE_LOWER, np.maximum(0.0, y), np.abs(y)))
+    residual = np.where(mode == MODE_UPPER, np.maximum(0.0, -y),
+                        np.where(mode == MODE_LOWER, np.maximum(0.0, y), np.abs(y)))
     N = len(t)
     extras = {
         "dense": sol, "arcs": tuple(runner.arcs), "breakpoints": tuple(runner.jumps), "nfev": runner.nfev,

@@ -72,7 +72,8 @@ class StepSolver:
                 res = self.backend.solve(BoxVI(M, qs, lb, ub), tol=self.tol)
                 self.name = res.backend
             if not res.success:
-                return NO_SOLUTION, res.residual, res.iterations, False, f"{res.backend}: {res.status.value} {res.message}".strip()
+                msg = f"{res.backend}: {res.status.value} {res.message}".strip()
+                return NO_SOLUTION, res.residual, res.iterations, False, msg
             solutions, iterations = res.solutions or (res.z,), res.iterations
         else:
             solutions, iterations = enumerate_solutions(M, qs, lb, ub, slb, sub), 0
@@ -85,7 +86,8 @@ class StepSolver:
         kernels.modes_of(M, qs, lam, mode)
         residual = kernels.branch_residual(M, qs, lam, *tables, r)
         if not residual <= self.tol:  # verified here, whatever produced the solution
-            return RESIDUAL, residual, iterations, Z.shape[0] > 1, f"{self.name}: residual {residual:.3g} > tol {self.tol:g}"
+            msg = f"{self.name}: residual {residual:.3g} > tol {self.tol:g}"
+            return RESIDUAL, residual, iterations, Z.shape[0] > 1, msg
         return OK, residual, iterations, Z.shape[0] > 1, ""
 
 
@@ -173,7 +175,7 @@ class NewtonProvider:
         for name, value, shape in (("f", fx, (n,)), ("G", Gx, (n, gv.size)), ("jac_g", gx, (gv.size, n))):
             if value.shape != shape:
                 raise ValueError(f"{name} returned shape {value.shape} at t = {tk1:.6g}, expected {shape}")
-        if not (np.all(np.isfinite(r)) and np.all(np.isfinite(J)) and np.all(np.isfinite(gv)) and np.all(np.isfinite(gx))):
+        if not all(np.all(np.isfinite(v)) for v in (r, J, gv, gx)):
             return NONFINITE_MODEL, None, None, None, None, None
         try:
             sol = np.linalg.solve(J, np.column_stack([r, hk * Gx]))
@@ -212,7 +214,8 @@ def run(provider, solver, tables, grid, theta, newton_tol, max_newton, rec, x, l
                     return code, k, ""
                 if not (np.all(np.isfinite(x_free)) and np.all(np.isfinite(q))):
                     return NONFINITE_STATE, k, ""
-                code, residual, iters, amb, msg = solver.solve(W, q, bounds_rows, r, lam_i, mode_i, counters[1] == 0, key)
+                first = counters[1] == 0
+                code, residual, iters, amb, msg = solver.solve(W, q, bounds_rows, r, lam_i, mode_i, first, key)
                 counters[1] = 1
                 total += iters
                 if code != OK:

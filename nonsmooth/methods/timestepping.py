@@ -132,7 +132,8 @@ class Recorder:
     def store(self, x, lam, y, mode, residual, iterations, newton, ambiguous):
         p = self.pos
         self.x[p], self.lam[p], self.y[p], self.mode[p] = x, lam, y, mode
-        self.residual[p], self.iterations[p], self.newton[p], self.ambiguous[p] = residual, iterations, newton, ambiguous
+        self.residual[p], self.iterations[p] = residual, iterations
+        self.newton[p], self.ambiguous[p] = newton, ambiguous
         self.pos += 1
 
     def as_record(self) -> core.Record:
@@ -324,8 +325,8 @@ def _compiled_data(system, provider_steps, tables, m):
                             np.ascontiguousarray(system.C), np.ascontiguousarray(system.D),
                             np.zeros(m) if callable(system.e) else np.ascontiguousarray(system.e), sign)
     G = system._G_const if system._G_const is not None else np.zeros((0, 0))
-    return core.NonlinearData(np.ascontiguousarray(G, dtype=float), np.ascontiguousarray(system.D_matrix(m), dtype=float),
-                              sign)
+    D = np.ascontiguousarray(system.D_matrix(m), dtype=float)
+    return core.NonlinearData(np.ascontiguousarray(G, dtype=float), D, sign)
 
 
 def _run_compiled(system, x0, grid, theta, tol, newton, newton_tol, max_newton, rec, m):
@@ -341,7 +342,8 @@ def _run_compiled(system, x0, grid, theta, tol, newton, newton_tol, max_newton, 
     tables = StepTables(system, m, grid, tabulate)
     if linear:
         main = stepping.LTIStep.build(system, grid.h, theta)
-        last = main if math.isclose(grid.h_last, grid.h, rel_tol=1e-12) else stepping.LTIStep.build(system, grid.h_last, theta)
+        last = (main if math.isclose(grid.h_last, grid.h, rel_tol=1e-12)
+                else stepping.LTIStep.build(system, grid.h_last, theta))
         data = _compiled_data(system, (main, last), tables, m)
         max_it = 1
     else:
