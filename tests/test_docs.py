@@ -105,9 +105,12 @@ def test_code_examples_in_pages_run(page, tmp_path, monkeypatch):
     blocks = re.findall(r"^```python\n(.*?)^```", text, re.M | re.S)
     assert blocks, f"{page} has no python example"
     monkeypatch.chdir(tmp_path)
-    namespace: dict = {}
-    for block in blocks:
-        exec(compile(block, page, "exec"), namespace)  # noqa: S102 - our own documentation
+    namespace: dict = {"__name__": "__main__"}  # as a script run by python
+    for i, block in enumerate(blocks):
+        # each block from a file, as a user's script would be (numba's cache=True needs a source file)
+        script = tmp_path / f"{os.path.basename(page).replace('.', '_')}_{i}.py"
+        script.write_text(block, encoding="utf-8")
+        exec(compile(block, str(script), "exec"), namespace)  # noqa: S102 - our own documentation
     plt.close("all")
     res = namespace.get("res")
     if res is not None:
