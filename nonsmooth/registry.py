@@ -52,6 +52,11 @@ class Problem:
     reference : str, where the problem comes from
     equations : str, the equations as text (for ``nonsmooth show``)
     facts : dict, analytic facts (values or callables) that tests check
+    settings : dict, the time-stepping options that reproduce the facts (``h``, ``theta``, ...);
+        ``simulate(problem)`` uses them for the options the caller does not give
+    expect : callable ``expect(result) -> str | None``, optional
+        For a run from the problem's own ``x0`` over its own ``t_span``: ``None`` when the end of the
+        run agrees with the facts, else a sentence saying what is wrong (the summary prints it)
     """
 
     name: str
@@ -63,6 +68,8 @@ class Problem:
     reference: str
     equations: str = ""
     facts: dict[str, Any] = field(default_factory=dict)
+    settings: dict[str, Any] = field(default_factory=dict)
+    expect: Callable[[Any], str | None] | None = None
 
 
 def _builtin_function(name: str) -> Callable[..., Problem]:

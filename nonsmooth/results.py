@@ -127,6 +127,8 @@ class SimulationResult:
             f"final t     {self.t[-1]:.6g}",
             f"final x     {np.array2string(self.x[-1], precision=6)}",
         ]
+        if self.extras.get("expectation"):
+            lines.append(f"WARNING     {self.extras['expectation']}")
         return "\n".join(lines)
 
 

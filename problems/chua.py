@@ -46,6 +46,17 @@ def equilibria(*, alpha: float, beta: float, gamma: float, m0: float, m1: float)
     return np.array(rows)
 
 
+def expect_hidden_attractor(result) -> str | None:
+    """A run from the hidden start should stay on the attractor: away from the origin, inside its box."""
+    tail = result.x[result.t >= result.t[0] + 0.8 * (result.t[-1] - result.t[0])]
+    spread = float(np.max(np.ptp(tail, axis=0)))
+    if spread < 0.1:
+        where = "at the origin" if np.max(np.abs(tail[-1])) < 0.1 else f"at {np.round(tail[-1], 4)}"
+        return (f"the run settled {where} instead of staying on the hidden attractor "
+                "(θ = 1 damps it away: use theta=0.5 and h <= 1e-3, the problem's settings)")
+    return None
+
+
 def chua(
     *,
     alpha: float = 8.4562,
@@ -115,6 +126,8 @@ def chua(
         system=system,
         x0=initial_state(x0, HIDDEN_START, 3),
         t_span=time_span(t_span, (0.0, 100.0)),
+        settings={"h": 1e-3, "theta": 0.5},
+        expect=expect_hidden_attractor if x0 is None else None,
         params={"alpha": alpha, "beta": beta, "gamma": gamma, "m0": m0, "m1": m1},
         description="Chua's circuit with a discontinuous characteristic: a hidden attractor beside a stable origin",
         reference=REFERENCE,

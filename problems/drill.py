@@ -177,6 +177,16 @@ def extended_nonlinearity(state, *, gamma: float, a: float, c: float, M: float) 
     return float(-a * y)
 
 
+def _expect_end(target, stuck: bool):
+    def expect(result) -> str | None:
+        if np.max(np.abs(result.x[-1] - target)) > 1e-4:
+            what = "stuck at the sliding equilibrium" if stuck else "at the gamma1 equilibrium (the paper's theorem)"
+            return f"the drill should end {what} {np.round(target, 6)}, it ends at {np.round(result.x[-1], 6)}"
+        return None
+
+    return expect
+
+
 def drill(
     *,
     a: float = 2.0,
@@ -257,11 +267,17 @@ def drill(
         args=np.array([a, c, M, gamma0, gamma1, tau]),
     )
     conditions = theorem_conditions(a=a, c=c, M=M, gamma0=gamma0, gamma1=gamma1)
+    if gamma1 >= a / 2:
+        target = sliding_equilibrium(gamma1, a, c, M)
+    else:
+        target = equilibrium(gamma1, a, c) if all(conditions.values()) else None
     return Problem(
         name="drill",
         system=system,
         x0=initial_state(x0, equilibrium(gamma0, a, c), 3),
         t_span=time_span(t_span, (0.0, 30.0)),
+        settings={"h": 1e-3},
+        expect=_expect_end(target, gamma1 >= a / 2) if target is not None else None,
         params={"a": a, "c": c, "M": M, "gamma0": gamma0, "gamma1": gamma1, "tau": tau},
         description="Induction-motor drill with locking friction and a sudden load change",
         reference=REFERENCE,

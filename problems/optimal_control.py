@@ -105,6 +105,15 @@ def jac_g(t, x):
     return out
 
 
+def _expect_rest(rest):
+    def expect(result) -> str | None:
+        if np.max(np.abs(result.x[-1] - rest)) > 1e-2:
+            return f"the Filippov solution should rest on the switching curve at {rest}, it ends at {result.x[-1]}"
+        return None
+
+    return expect
+
+
 def optimal_control(*, x0=None, t_span=None) -> Problem:
     r"""Time-optimal synthesis ``x1' = x2 u1``, ``x2' = u2``, ``|u1|, |u2| ≤ 1``, in the first quadrant.
 
@@ -151,6 +160,8 @@ def optimal_control(*, x0=None, t_span=None) -> Problem:
         system=system,
         x0=x0,
         t_span=time_span(t_span, (0.0, 3.0)),
+        settings={"h": 1e-3},
+        expect=_expect_rest(rest) if rest is not None else None,
         params={},
         description="Bang-bang time-optimal synthesis: Filippov's sliding field is zero on the optimal curve",
         reference=REFERENCE,

@@ -10,6 +10,9 @@ from nonsmooth.systems import LinearSystem
 
 from ._common import initial_state, positive, real, time_span
 
+#: Amplitudes of the periodic orbit for the default parameters (per state: min, max).
+ORBIT_BOX = ((-0.01258, 0.01258), (-1.1848, 1.1848), (-2.7004, 2.7004))
+
 REFERENCE = (
     "Piiroinen & Kuznetsov, 'An event-driven method to simulate Filippov systems with accurate computing "
     "of sliding motions', ACM TOMS 34(3) (2008), eq. (32); di Bernardo, Johansson, Vasca (2001)"
@@ -30,6 +33,18 @@ def sliding_field(x, *, sigma: float) -> np.ndarray:
     """The sliding motion on ``x1 = 0`` (``λ = x2``): ``(0, x3 + 2σ x2, −x2)``."""
     x = np.asarray(x, dtype=float)
     return np.array([0.0, x[2] + 2.0 * sigma * x[1], -x[1]])
+
+
+def _expect_orbit(box):
+    def expect(result) -> str | None:
+        tail = result.x[result.t >= result.t[0] + 0.5 * (result.t[-1] - result.t[0])]
+        amplitude = np.max(np.abs(tail), axis=0)
+        if not np.all(np.abs(amplitude / np.array(box)[:, 1] - 1.0) < 0.1):
+            return (f"the run should settle on the periodic orbit with amplitudes {np.array(box)[:, 1]}, "
+                    f"it has {np.round(amplitude, 5)} over its second half")
+        return None
+
+    return expect
 
 
 def relay_feedback(
@@ -84,6 +99,8 @@ def relay_feedback(
         system=system,
         x0=initial_state(x0, (0.0, -0.001, -0.02), 3),
         t_span=time_span(t_span, (0.0, 20.0)),
+        settings={"h": 1e-3},
+        expect=_expect_orbit(ORBIT_BOX) if (omega, xi, sigma) == (25.0, 0.05, 1.0) else None,
         params={"omega": omega, "xi": xi, "sigma": sigma},
         description="Relay feedback system: a stable periodic orbit with sliding segments",
         reference=REFERENCE,
@@ -92,7 +109,7 @@ def relay_feedback(
             "equilibrium": np.zeros(3),
             "period": 5.9618,
             "long_sliding_time": 1.242,
-            "orbit_box": ((-0.01258, 0.01258), (-1.1848, 1.1848), (-2.7004, 2.7004)),
+            "orbit_box": ORBIT_BOX,
             "sliding_region": sliding_region,
             "sliding_field": sliding_field,
         },

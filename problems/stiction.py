@@ -47,6 +47,16 @@ def filippov_rest_position(x1_0: float, *, k: float) -> float:
     return 2.0 / k - x1_0
 
 
+def _expect_stuck(stuck):
+    def expect(result) -> str | None:
+        x1, x2 = result.x[-1]
+        if x2 != 0.0 or not stuck[0] <= x1 <= stuck[1]:
+            return f"the mass should end at rest inside the GLY stuck set {stuck}, it ends at x = ({x1:.4g}, {x2:.4g})"
+        return None
+
+    return expect
+
+
 def stiction(*, alpha: float = 1.5, k: float = 1.0, x0=None, t_span=None) -> Problem:
     r"""Mass–spring on a surface with dry friction whose static value exceeds the dynamic one.
 
@@ -107,6 +117,8 @@ def stiction(*, alpha: float = 1.5, k: float = 1.0, x0=None, t_span=None) -> Pro
         system=system,
         x0=x0,
         t_span=time_span(t_span, (0.0, 10.0)),
+        settings={"h": 1e-2},
+        expect=_expect_stuck(stuck_set(alpha=alpha, k=k, concept="gly")),
         params={"alpha": alpha, "k": k},
         description="Mass-spring with stiction: GLY keeps it stuck where Filippov/AP let it slip",
         reference=REFERENCE,

@@ -40,6 +40,15 @@ def in_stuck_set(x, *, k1: float, k2: float, F1: float, F2: float, tol: float = 
     )
 
 
+def _expect_stuck(stuck):
+    def expect(result) -> str | None:
+        if not stuck(result.x[-1]):
+            return f"both masses should end stuck (at rest, springs held by friction), they end at {result.x[-1]}"
+        return None
+
+    return expect
+
+
 def two_masses(
     *,
     m1: float = 1.0,
@@ -107,6 +116,8 @@ def two_masses(
         system=system,
         x0=x0,
         t_span=time_span(t_span, (0.0, 30.0)),
+        settings={"h": 1e-2},
+        expect=_expect_stuck(partial(in_stuck_set, k1=k1, k2=k2, F1=F1, F2=F2)),
         params={"m1": m1, "m2": m2, "k1": k1, "k2": k2, "F1": F1, "F2": F2},
         description="Two spring-coupled masses with Coulomb friction each (m = 2 set-valued components)",
         reference=REFERENCE,

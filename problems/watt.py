@@ -44,6 +44,15 @@ def sliding_field(y) -> np.ndarray:
     return np.array([0.0, y[2], 0.0])
 
 
+def expect_approach(result) -> str | None:
+    """The run should end sliding on ``y1 = 0`` and closer to the rest segment than it started."""
+    start, end = distance_to_rest_segment(result.x[0]), distance_to_rest_segment(result.x[-1])
+    if abs(result.x[-1, 0]) > 1e-9 or not end < 0.5 * start:
+        return (f"the Watt governor should approach the rest segment {{y1 = 0, y3 = 0, |y2| <= 1}} (Andronov–Mayer); "
+                f"its distance went from {start:.3g} to {end:.3g}, ending at y1 = {result.x[-1, 0]:.3g}")
+    return None
+
+
 def watt(*, A: float = 1.5, B: float = 1.1, x0=None, t_span=None) -> Problem:
     r"""Watt governor with dry friction.
 
@@ -91,6 +100,8 @@ def watt(*, A: float = 1.5, B: float = 1.1, x0=None, t_span=None) -> Problem:
         system=system,
         x0=initial_state(x0, (-0.5, 1.0, 1.2), 3),
         t_span=time_span(t_span, (0.0, 30.0)),
+        settings={"h": 1e-3},
+        expect=expect_approach if andronov_mayer(A, B) else None,
         params={"A": A, "B": B},
         description="Watt governor with dry friction: sliding phases onto a globally stable rest segment",
         reference=REFERENCE,

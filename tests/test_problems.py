@@ -321,3 +321,25 @@ def test_two_masses_energy_decays_and_both_stick():
     # the masses stick and slip on their own: some steps have exactly one stuck
     one_stuck = np.sum(res.mode[1:] == nonsmooth.results.MODE_INTERIOR, axis=1) == 1
     assert one_stuck.sum() > 10
+
+
+@pytest.mark.parametrize("name", sorted(STEP))
+def test_the_registered_settings_reproduce_the_facts(name):
+    """``simulate(get_problem(name))`` with no options: the problem's own settings, and its facts hold."""
+    p = get_problem(name)
+    res = simulate(p)
+    assert res.success, res.message
+    assert res.extras["problem"]["name"] == name
+    for option, value in p.settings.items():
+        assert res.extras[option] == value
+    assert "expectation" not in res.extras, res.extras.get("expectation")
+    assert "WARNING" not in res.summary()
+
+
+def test_a_run_that_contradicts_the_facts_says_so():
+    p = get_problem("chua")
+    res = simulate(p, theta=1.0, h=1e-2)  # the hidden attractor is damped away (the issue's first-hour run)
+    assert "hidden attractor" in res.extras["expectation"]
+    assert "WARNING" in res.summary() and "theta=0.5" in res.summary()
+    moved = simulate(p, x0=[0.1, 0.0, 0.0], theta=1.0, h=1e-2)  # another start: no claim is made
+    assert "expectation" not in moved.extras

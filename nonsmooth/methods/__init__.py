@@ -6,6 +6,8 @@ import importlib
 import inspect
 from typing import Any
 
+import numpy as np
+
 from .._validate import as_vector, check_t_span
 from ..errors import ProblemError
 
@@ -13,14 +15,19 @@ METHODS = ("timestepping", "event", "regularized")
 
 
 def _unpack(system_or_problem, x0, t_span):
+    """``(system, x0, t_span, problem)``; ``problem`` is None for a bare system."""
     from ..registry import Problem
 
     if isinstance(system_or_problem, Problem):
         p = system_or_problem
-        return p.system, (p.x0 if x0 is None else x0), (p.t_span if t_span is None else t_span)
+        return p.system, (p.x0 if x0 is None else x0), (p.t_span if t_span is None else t_span), p
     if x0 is None or t_span is None:
         raise ProblemError("simulate(system, x0, t_span, ...) needs x0 and t_span (or pass a registered Problem)")
-    return system_or_problem, x0, t_span
+    return system_or_problem, x0, t_span, None
+
+
+def _own_start(problem, x0, t_span) -> bool:
+    return np.array_equal(np.asarray(x0, dtype=float), problem.x0) and tuple(t_span) == tuple(problem.t_span)
 
 
 def simulate(system, x0=None, t_span=None, *, method: str = "timestepping", **options: Any):
@@ -30,7 +37,11 @@ def simulate(system, x0=None, t_span=None, *, method: str = "timestepping", **op
     ----------
     system : LinearSystem, NonlinearSystem, FilippovSystem or Problem
         A registered :class:`~nonsmooth.Problem` supplies ``x0`` and ``t_span``
-        (which may still be overridden).
+        (which may still be overridden) and, for the time-stepping, its
+        recommended ``settings`` (``h``, ``theta``) for the options not given.
+        A run from its own start that ends where its facts say it should not
+        (:attr:`~nonsmooth.Problem.expect`) says so in ``extras["expectation"]``
+        and in the summary.
     x0 : (n,) array_like
     t_span : (t0, t1)
     method : {"timestepping", "event", "regularized"}
@@ -45,15 +56,24 @@ def simulate(system, x0=None, t_span=None, *, method: str = "timestepping", **op
     -------
     SimulationResult
     """
-    system, x0, t_span = _unpack(system, x0, t_span)
+    system, x0, t_span, problem = _unpack(system, x0, t_span)
     x0 = as_vector(x0, "x0")
     t_span = check_t_span(t_span)
     if method not in METHODS:
         raise ProblemError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
     module = importlib.import_module(f".{_MODULES[method]}", __package__)
     target = getattr(module, f"simulate_{_MODULES[method]}")
+    if problem is not None and method == "timestepping":
+        options = {**problem.settings, **options}  # the problem's recommended settings, the caller's win
     _check_options(method, target, options)
-    return target(system, x0, t_span, **options)
+    result = target(system, x0, t_span, **options)
+    if problem is not None:
+        result.extras["problem"] = {"name": problem.name, "params": dict(problem.params)}
+        if problem.expect is not None and result.success and _own_start(problem, x0, t_span):
+            note = problem.expect(result)
+            if note:
+                result.extras["expectation"] = note
+    return result
 
 
 _MODULES = {"timestepping": "timestepping", "event": "event", "regularized": "regularized"}
