@@ -198,14 +198,13 @@ def solve_in_mode(M, q, lb, ub, guess, z):
             b[a, 0] = acc
             for c2 in range(nI):
                 A[a, c2] = M[i, idx[c2]]
-        sol, regular = gauss_solve(A, b)
-        if not regular:
+        if not gauss_solve_inplace(A, b):  # A and b are this call's own: solved in place
             return False
         for a in range(nI):
             i = idx[a]
-            if not (lb[i] - tol <= sol[a, 0] <= ub[i] + tol):
+            if not (lb[i] - tol <= b[a, 0] <= ub[i] + tol):
                 return False
-            z[i] = min(max(sol[a, 0], lb[i]), ub[i])
+            z[i] = min(max(b[a, 0], lb[i]), ub[i])
     for i in range(m):
         if guess[i] == MODE_INTERIOR:
             continue
@@ -274,14 +273,6 @@ def solve_box(Ms, qs, lb, ub, lam, mode, first, counters):
     lam[:] = z
     modes_of(Ms, qs, lam, mode)
     return True, False, pivots
-
-
-@_njit
-def gauss_solve(A, B):
-    """Solve ``A X = B`` (copies of the inputs; see :func:`gauss_solve_inplace`); returns ``(X, regular)``."""
-    X = B.copy()
-    regular = gauss_solve_inplace(A.copy(), X)
-    return X, regular
 
 
 @_njit
