@@ -7,7 +7,11 @@ import numpy as np
 from nonsmooth._validate import as_vector, check_t_span, positive
 from nonsmooth.errors import ProblemError
 
-__all__ = ["initial_state", "time_span", "positive", "nonnegative", "real"]
+__all__ = ["PAPER", "initial_state", "time_span", "positive", "nonnegative", "real"]
+
+#: The paper every problem cites (as in the README): its sections are §9.1–§9.4 of the chapter.
+PAPER = ("Kiseleva, Kuznetsov, Leonov, 'Theory of Differential Inclusions and Its Application in Mechanics', "
+         "chapter 9 (Springer, 2018)")
 
 
 def initial_state(x0, default, n: int) -> np.ndarray:

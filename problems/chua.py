@@ -8,11 +8,11 @@ from nonsmooth.laws import Sign
 from nonsmooth.registry import Problem
 from nonsmooth.systems import LinearSystem
 
-from ._common import initial_state, real, time_span
+from ._common import PAPER, initial_state, real, time_span
 
 REFERENCE = (
-    "Kiseleva, Kuznetsov, Leonov, 'Theory of differential inclusions and its application in mechanics' "
-    "(2017), system (chua); Kuznetsov, Kuznetsova, Leonov, Vagaitsev (2013); start point: docs/problems_notes.md"
+    PAPER + ", §9.4.2 'Numerical modeling of Chua system', system (chua); "
+    "Kuznetsov, Kuznetsova, Leonov, Vagaitsev (2013); start point: docs/problems_notes.md"
 )
 
 EQUATIONS = """\

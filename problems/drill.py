@@ -18,11 +18,11 @@ from nonsmooth.laws import Relay
 from nonsmooth.registry import Problem
 from nonsmooth.systems import NonlinearSystem
 
-from ._common import initial_state, nonnegative, positive, real, time_span
+from ._common import PAPER, initial_state, nonnegative, positive, real, time_span
 
 REFERENCE = (
-    "Kiseleva, Kuznetsov, Leonov, 'Theory of differential inclusions and its application in mechanics' "
-    "(2017), section 'drilling system with locking friction' (system (sys), theorem 9.1, corollaries 9.1-9.2); "
+    PAPER + ", §9.3 'Analytical methods of investigation of discontinuous systems: an example of mathematical "
+    "model of drilling system with locking friction' (system (sys), theorem 9.1, corollaries 9.1-9.2); "
     "Leonov & Kiseleva, Doklady Physics (2012)"
 )
 

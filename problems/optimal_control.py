@@ -12,11 +12,11 @@ from nonsmooth.laws import Sign
 from nonsmooth.registry import Problem
 from nonsmooth.systems import NonlinearSystem
 
-from ._common import initial_state, time_span
+from ._common import PAPER, initial_state, time_span
 
 REFERENCE = (
-    "Kiseleva, Kuznetsov, Leonov, 'Theory of differential inclusions and its application in mechanics' "
-    "(2017), system (syscontrol1); Boltyansky (1969)"
+    PAPER + ", §9.2 'Differential equations with discontinuous right-hand sides', system (syscontrol1); "
+    "Boltyansky (1969)"
 )
 
 EQUATIONS = """\

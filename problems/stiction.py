@@ -9,11 +9,11 @@ from nonsmooth.laws import Stiction
 from nonsmooth.registry import Problem
 from nonsmooth.systems import LinearSystem
 
-from ._common import initial_state, positive, time_span
+from ._common import PAPER, initial_state, positive, time_span
 
 REFERENCE = (
-    "Kiseleva, Kuznetsov, Leonov, 'Theory of differential inclusions and its application in mechanics' "
-    "(2017), system (syscontrol) with φ(0) = [−α, α]; Gelig, Leonov, Yakubovich (1978)"
+    PAPER + ", §9.2 'Differential equations with discontinuous right-hand sides', system (syscontrol) "
+    "with φ(0) = [−α, α]; Gelig, Leonov, Yakubovich (1978)"
 )
 
 EQUATIONS = """\

@@ -8,11 +8,11 @@ from nonsmooth.laws import Sign
 from nonsmooth.registry import Problem
 from nonsmooth.systems import LinearSystem
 
-from ._common import initial_state, real, time_span
+from ._common import PAPER, initial_state, real, time_span
 
 REFERENCE = (
-    "Kiseleva, Kuznetsov, Leonov, 'Theory of differential inclusions and its application in mechanics' "
-    "(2017), eqs. (watt), (watt1); Andronov & Mayer (1947)"
+    PAPER + ", §9.4.1 'Difficulties of numerical modeling of discontinuous systems', eqs. (watt), (watt1); "
+    "Andronov & Mayer (1947)"
 )
 
 EQUATIONS = """\
