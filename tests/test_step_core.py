@@ -96,7 +96,7 @@ def test_a_second_process_loads_the_compiled_loop_from_the_cache():
         import nonsmooth as ns
         from nonsmooth.methods import compiled as core
         r = ns.simulate(ns.get_problem("drill", c=0.7, t_span=(0.0, 1.0)), h=1e-3)
-        loops = [loop for loop, _ in core._SPECIALISED.values()]
+        loops = [spec.loop for spec in core._SPECIALISED.values()]
         print(r.extras["loop"], sum(sum(l.stats.cache_hits.values()) for l in loops),
               sum(sum(l.stats.cache_misses.values()) for l in loops))
     """)

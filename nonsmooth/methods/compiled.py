@@ -46,6 +46,7 @@ from collections import namedtuple
 import numba
 import numpy as np
 
+from ..results import MODE_INTERIOR
 from . import kernels
 from .kernels import branch_residual, gauss_solve_inplace, solve_step
 
@@ -82,8 +83,42 @@ HAS_ARGS = LINEAR = CONSTANT_G = False
 # -- the skeleton ------------------------------------------------------------------------------------
 
 
-def run(k0, k1, grid, opts, data, p, tab, carry, rec):
-    """Steps ``k0 ≤ k < k1``; returns ``(code, step)`` (``code == OK`` and ``step = k1`` when all succeeded)."""
+#: Layout of the per-run summary array (``summ``; empty: no summary kept).
+SUMM_T_FROM, SUMM_STEPS, SUMM_SWITCHES, SUMM_INTERIOR, SUMM_ARRIVAL, SUMM_MIN = 0, 1, 2, 3, 4, 5
+
+
+def summary_size(n: int) -> int:
+    """Length of the summary array for ``n`` states: the counters, then ``min x`` and ``max x``."""
+    return SUMM_MIN + 2 * n
+
+
+@numba.njit(cache=True, inline="always")
+def summarise(t, x, switched, interior, summ):
+    """Fold one step at time ``t`` into ``summ`` when ``t ≥ summ[SUMM_T_FROM]``.
+
+    Kept: the steps counted, mode switches, steps with a component in its interior mode
+    (sliding, stuck) and the first such time, the min and max of each state.
+    """
+    if summ.shape[0] == 0 or t < summ[SUMM_T_FROM]:
+        return
+    n = x.shape[0]
+    summ[SUMM_STEPS] += 1.0
+    if switched:
+        summ[SUMM_SWITCHES] += 1.0
+    if interior:
+        summ[SUMM_INTERIOR] += 1.0
+        if np.isnan(summ[SUMM_ARRIVAL]):
+            summ[SUMM_ARRIVAL] = t
+    for i in range(n):
+        summ[SUMM_MIN + i] = min(summ[SUMM_MIN + i], x[i])
+        summ[SUMM_MIN + n + i] = max(summ[SUMM_MIN + n + i], x[i])
+
+
+def run(k0, k1, grid, opts, data, p, tab, carry, rec, summ):
+    """Steps ``k0 ≤ k < k1``; returns ``(code, step)`` (``code == OK`` and ``step = k1`` when all succeeded).
+
+    ``summ`` (see :func:`summarise`) is updated after every step when it is not empty.
+    """
     x, lam, mode, counters = carry
     n = x.shape[0]
     m = lam.shape[0]
@@ -157,9 +192,14 @@ def run(k0, k1, grid, opts, data, p, tab, carry, rec):
             return NEWTON, k
         for i in range(n):
             x[i] = xi[i]
+        switched = False
+        interior = False
         for i in range(m):
             lam[i] = lam_i[i]
+            switched = switched or (mode[i] != mode_i[i] and k > 0)
+            interior = interior or mode_i[i] == MODE_INTERIOR
             mode[i] = mode_i[i]
+        summarise(tk1, x, switched, interior, summ)
         pos = counters[COUNT_POS]
         if pos < S and idx[pos] == k + 1:
             OUTPUT(tk1, k - k0, x, lam, p, data, te, y)
@@ -228,7 +268,7 @@ def lti_output(tk1, r, x, lam, p, data, te, y):
         y[i] = acc
 
 
-def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec):
+def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec, summ):
     """:func:`run` for an LTI system with ``m = 1``: the multiplier, mode and bounds held as scalars.
 
     The measured special case of the skeleton (same step, same solve, same
@@ -311,6 +351,7 @@ def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec):
         if not np.isfinite(xmax):
             code, step = NONFINITE_STATE, k
             break
+        summarise(t1 if k == n_steps - 1 else t0 + (k + 1) * h, x, md != mode and k > 0, md == MODE_INTERIOR, summ)
         lam, mode = z, md
         if pos < S and idx[pos] == k + 1:
             acc = (te[r, 0] if timed_e else e0) + d0 * lam
@@ -488,6 +529,76 @@ def tabulate_bounds(times, p, lb, ub):
 
 
 USER_LB = USER_UB = None
+RUN = TABULATE = DATA_OF = None
+
+#: What :func:`specialise` returns: the one-trajectory loop, the bounds tabulator (or None), the batch kernel.
+Specialised = namedtuple("Specialised", "loop tabulate batch")
+
+
+@numba.njit(cache=True)
+def _no_bounds(times, p, lb, ub):
+    """Stands in for the tabulator of a model without numba time-dependent bounds (never called)."""
+
+
+# -- batches: the same loop, mapped over members -------------------------------------------------------
+
+
+def lti_data_of(datas, i):
+    """Member ``i``'s LTI step matrices (``datas`` holds them stacked on a leading axis)."""
+    return LTIData(datas.P[i], datas.c0[i], datas.Bh[i], datas.Ms[i], datas.Sh[i], datas.Pl[i], datas.c0l[i],
+                   datas.Bhl[i], datas.Msl[i], datas.Shl[i], datas.C[i], datas.D[i], datas.e[i], datas.sign[i])
+
+
+def nonlinear_data_of(datas, i):
+    """Member ``i``'s nonlinear model data."""
+    return NonlinearData(datas.G[i], datas.D[i], datas.sign[i])
+
+
+def run_batch(grid, opts, datas, P, tabs, timed_bounds, chunk, X, LAM, MODE, COUNTERS, SUMM, rec_idx, OX, OLAM,
+              OY, OMODE, ORES, OITER, ONEWT, OAMB, CODES, STEPS):
+    """:func:`run` for every member ``i`` (a ``prange``): its own state, parameters, tables and records.
+
+    ``tabs`` holds the members' tables stacked on a leading axis (length 1 when shared). With
+    ``timed_bounds`` the law's numba bounds are tabulated per member, ``chunk`` steps at a time, with
+    the member's parameters — as the one-trajectory driver does — so every member's arithmetic is
+    that of :func:`run` on its own.
+    """
+    N = X.shape[0]
+    m = LAM.shape[1]
+    t0, h, t1, n_steps = grid
+    for i in numba.prange(N):
+        w = i if tabs.lb.shape[0] > 1 else 0
+        wa = i if tabs.a.shape[0] > 1 else 0
+        data = DATA_OF(datas, i)
+        carry = Carry(X[i], LAM[i], MODE[i], COUNTERS[i])
+        rec = Record(rec_idx, OX[i], OLAM[i], OY[i], OMODE[i], ORES[i], OITER[i], ONEWT[i], OAMB[i])
+        code, step = OK, n_steps
+        if timed_bounds:
+            lb = np.empty((chunk, m))
+            ub = np.empty((chunk, m))
+            times = np.empty(chunk)
+            for k0 in range(0, n_steps, chunk):
+                k1 = min(n_steps, k0 + chunk)
+                rows = k1 - k0
+                for k in range(rows):
+                    times[k] = t1 if k0 + k + 1 >= n_steps else t0 + (k0 + k + 1) * h
+                TABULATE(times[:rows], P[i], lb[:rows], ub[:rows])
+                bad = False
+                for k in range(rows):
+                    for j in range(m):
+                        bad = bad or not (lb[k, j] <= ub[k, j])
+                if bad:
+                    code, step = NONFINITE_MODEL, k0
+                    break
+                tab = Tables(lb[:rows], ub[:rows], lb[:rows], ub[:rows], tabs.a[wa], tabs.e[wa])
+                code, step = RUN(k0, k1, grid, opts, data, P[i], tab, carry, rec, SUMM[i])
+                if code != OK:
+                    break
+        else:
+            tab = Tables(tabs.lb[w], tabs.ub[w], tabs.slb[w], tabs.sub[w], tabs.a[wa], tabs.e[wa])
+            code, step = RUN(0, n_steps, grid, opts, data, P[i], tab, carry, rec, SUMM[i])
+        CODES[i] = code
+        STEPS[i] = step
 
 # -- specialisation ------------------------------------------------------------------------------------
 
@@ -523,11 +634,11 @@ def _as_numba(fn, what: str):
     return numba.njit(fn)
 
 
-def _bind(pyfunc, g: dict, name: str, tag: str, cache: bool, inline: bool = False):
+def _bind(pyfunc, g: dict, name: str, tag: str, cache: bool, inline: bool = False, parallel: bool = False):
     fn = types.FunctionType(pyfunc.__code__, g, name, pyfunc.__defaults__)
     fn.__qualname__ = f"{name}__{tag}"
     fn.__doc__ = pyfunc.__doc__
-    return numba.njit(cache=cache, inline="always" if inline else "never")(fn)
+    return numba.njit(cache=cache, inline="always" if inline else "never", parallel=parallel)(fn)
 
 
 def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: bool = True,
@@ -583,8 +694,11 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
             g[slot] = _bind(what, g, slot.lower(), tag, cache, inline=slot in _INLINE)
     loop = _bind(lti_scalar_run if kind == "lti_scalar" else run, g, "run", tag, cache)
     tabulate = _bind(tabulate_bounds, g, "tabulate_bounds", tag, cache) if bounds else None
-    _SPECIALISED[tag] = (loop, tabulate)
-    return loop, tabulate
+    g.update(RUN=loop, TABULATE=tabulate if tabulate is not None else _no_bounds,
+             DATA_OF=lti_data_of if kind != "nonlinear" else nonlinear_data_of)
+    batch = _bind(run_batch, g, "run_batch", tag, cache, parallel=True)  # compiled on its first call only
+    _SPECIALISED[tag] = Specialised(loop, tabulate, batch)
+    return _SPECIALISED[tag]
 
 
 def warm_up(loop, *example) -> float:

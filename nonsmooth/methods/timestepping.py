@@ -315,10 +315,22 @@ def _choose_loop(system, m, monotone, backend, backend_options, compiled) -> tup
 # -- the compiled loop -------------------------------------------------------------------------------------
 
 
-def _compiled_data(system, provider_steps, tables, m):
-    sign = tables.sign
+def specialised_for(system, m: int) -> core.Specialised:
+    """The compiled loop (and tabulator, batch kernel) of ``system``'s model: built once per model."""
+    bounds = _numba_bounds(system.law)
+    has_args = system.args is not None
     if system.is_linear:
-        main, last = provider_steps
+        return core.specialise("lti_scalar" if m == 1 else "lti", {}, has_args=has_args, bounds=bounds)
+    return core.specialise("nonlinear", _model_functions(system), has_args=has_args,
+                           constant_G=system._G_const is not None, bounds=bounds)
+
+
+def step_data(system, grid: Grid, theta: float, sign: np.ndarray, m: int):
+    """The compiled loop's model data: the LTI step matrices (main and last step), or ``(G, D, sign)``."""
+    if system.is_linear:
+        main = stepping.LTIStep.build(system, grid.h, theta)
+        last = (main if math.isclose(grid.h_last, grid.h, rel_tol=1e-12)
+                else stepping.LTIStep.build(system, grid.h_last, theta))
         Ms = np.ascontiguousarray(sign[:, None] * main.W)
         Msl = np.ascontiguousarray(sign[:, None] * last.W)
         return core.LTIData(main.P, main.c0, main.Bh, Ms, main.Sh, last.P, last.c0, last.Bh, Msl, last.Sh,
@@ -329,28 +341,19 @@ def _compiled_data(system, provider_steps, tables, m):
     return core.NonlinearData(np.ascontiguousarray(G, dtype=float), D, sign)
 
 
+def step_options(system, theta, tol, newton, newton_tol, max_newton) -> core.StepOptions:
+    """θ, tol and the Newton settings as the compiled loop takes them (one iteration for LTI and "once")."""
+    max_it = 1 if (system.is_linear or newton == "once") else max_newton
+    return core.StepOptions(float(theta), float(tol), float(newton_tol), int(max_it))
+
+
 def _run_compiled(system, x0, grid, theta, tol, newton, newton_tol, max_newton, rec, m):
-    linear = system.is_linear
     t_c = time.perf_counter()
-    bounds = _numba_bounds(system.law)
-    has_args = system.args is not None
-    if linear:
-        loop, tabulate = core.specialise("lti_scalar" if m == 1 else "lti", {}, has_args=has_args, bounds=bounds)
-    else:
-        loop, tabulate = core.specialise("nonlinear", _model_functions(system), has_args=has_args,
-                                         constant_G=system._G_const is not None, bounds=bounds)
+    loop, tabulate, _ = specialised_for(system, m)
     tables = StepTables(system, m, grid, tabulate)
-    if linear:
-        main = stepping.LTIStep.build(system, grid.h, theta)
-        last = (main if math.isclose(grid.h_last, grid.h, rel_tol=1e-12)
-                else stepping.LTIStep.build(system, grid.h_last, theta))
-        data = _compiled_data(system, (main, last), tables, m)
-        max_it = 1
-    else:
-        data = _compiled_data(system, None, tables, m)
-        max_it = 1 if newton == "once" else max_newton
+    data = step_data(system, grid, theta, tables.sign, m)
     p = np.empty(0) if system.args is None else np.ascontiguousarray(system.args, dtype=float)
-    opts = core.StepOptions(float(theta), float(tol), float(newton_tol), int(max_it))
+    opts = step_options(system, theta, tol, newton, newton_tol, max_newton)
     core_grid = core.StepGrid(float(grid.t0), float(grid.h), float(grid.t1), int(grid.n_steps))
     carry = core.Carry(np.ascontiguousarray(x0, dtype=float).copy(), np.zeros(m), np.zeros(m, dtype=np.int8),
                        np.zeros(4, dtype=np.int64))
@@ -358,11 +361,12 @@ def _run_compiled(system, x0, grid, theta, tol, newton, newton_tol, max_newton, 
     record = rec.as_record()
     compile_time = None
     code, step = core.OK, grid.n_steps
+    summ = np.empty(0)
     for k0, k1, tab in tables.compiled_chunks():
         if compile_time is None:
-            compile_time = core.warm_up(loop, k0, k1, core_grid, opts, data, p, tab, carry, record)
+            compile_time = core.warm_up(loop, k0, k1, core_grid, opts, data, p, tab, carry, record, summ)
             compile_time = time.perf_counter() - t_c if compile_time else 0.0
-        code, step = loop(k0, k1, core_grid, opts, data, p, tab, carry, record)
+        code, step = loop(k0, k1, core_grid, opts, data, p, tab, carry, record, summ)
         if code != core.OK:
             break
     rec.pos = int(carry.counters[core.COUNT_POS])
