@@ -11,6 +11,7 @@ from .errors import BackendNotAvailable, BackendRejected, NonsmoothError, Proble
 from .filippov import FilippovSystem
 from .laws import Complementarity, Law, Relay, Sign, Stack, Stiction
 from .methods import simulate
+from .methods.batch import BatchResult, simulate_batch
 from .onestep import BoxVI, OneStepResult, Status, natural_residual
 from .registry import Problem, get_problem, list_problems
 from .results import Event, RunStatus, SimulationResult
@@ -22,10 +23,11 @@ __version__ = "0.1.0"
 
 
 __all__ = [
-    "BackendNotAvailable", "BackendRejected", "BoxVI", "Complementarity", "Event", "FilippovSystem", "Law",
+    "BackendNotAvailable", "BackendRejected", "BatchResult", "BoxVI", "Complementarity", "Event", "FilippovSystem",
+    "Law",
     "LinearSystem",
     "NonlinearSystem", "NonsmoothError", "OneStepResult", "Problem", "ProblemError", "Relay", "RunStatus",
     "SimulationResult",
     "Sign", "SolverError", "Stack", "Status", "Stiction", "backends", "get_problem", "list_problems",
-    "natural_residual", "simulate", "solve_lcp", "solve_relay", "sweep", "SweepResult",
+    "natural_residual", "simulate", "simulate_batch", "solve_lcp", "solve_relay", "sweep", "SweepResult",
 ]

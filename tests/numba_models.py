@@ -60,3 +60,18 @@ def f_nan_after_one(t, x, p):
     out[0] = x[1]
     out[1] = np.nan if t > 1.0 else -x[0]
     return out
+
+
+@numba.njit(cache=True)
+def f_cubic(t, x, p):
+    """``x' = p0 x³`` (blows up in finite time for p0 > 0), with a relay on x."""
+    out = np.empty(1)
+    out[0] = p[0] * x[0] ** 3
+    return out
+
+
+@numba.njit(cache=True)
+def g_identity(t, x, p):
+    out = np.empty(1)
+    out[0] = x[0]
+    return out

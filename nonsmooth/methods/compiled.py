@@ -566,9 +566,10 @@ def run_batch(grid, opts, datas, P, tabs, timed_bounds, chunk, X, LAM, MODE, COU
     N = X.shape[0]
     m = LAM.shape[1]
     t0, h, t1, n_steps = grid
-    for i in numba.prange(N):
-        w = i if tabs.lb.shape[0] > 1 else 0
-        wa = i if tabs.a.shape[0] > 1 else 0
+    for member in numba.prange(N):
+        i = np.int64(member)
+        w = i if tabs.lb.shape[0] > 1 else np.int64(0)
+        wa = i if tabs.a.shape[0] > 1 else np.int64(0)
         data = DATA_OF(datas, i)
         carry = Carry(X[i], LAM[i], MODE[i], COUNTERS[i])
         rec = Record(rec_idx, OX[i], OLAM[i], OY[i], OMODE[i], ORES[i], OITER[i], ONEWT[i], OAMB[i])
@@ -694,8 +695,8 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
             g[slot] = _bind(what, g, slot.lower(), tag, cache, inline=slot in _INLINE)
     loop = _bind(lti_scalar_run if kind == "lti_scalar" else run, g, "run", tag, cache)
     tabulate = _bind(tabulate_bounds, g, "tabulate_bounds", tag, cache) if bounds else None
-    g.update(RUN=loop, TABULATE=tabulate if tabulate is not None else _no_bounds,
-             DATA_OF=lti_data_of if kind != "nonlinear" else nonlinear_data_of)
+    g.update(RUN=loop, TABULATE=tabulate if tabulate is not None else _no_bounds)
+    g["DATA_OF"] = _bind(lti_data_of if kind != "nonlinear" else nonlinear_data_of, g, "data_of", tag, cache)
     batch = _bind(run_batch, g, "run_batch", tag, cache, parallel=True)  # compiled on its first call only
     _SPECIALISED[tag] = Specialised(loop, tabulate, batch)
     return _SPECIALISED[tag]

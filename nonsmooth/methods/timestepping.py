@@ -287,7 +287,7 @@ def _numba_model(system) -> bool:
     return all(_is_numba(fn) for fn in _model_functions(system).values())
 
 
-def _choose_loop(system, m, monotone, backend, backend_options, compiled) -> tuple[bool, str]:
+def choose_loop(system, m, monotone, backend, backend_options, compiled) -> tuple[bool, str]:
     """(use the compiled loop, the reason when not) following the rules of :func:`simulate_timestepping`."""
     can, why = compiled_support(system, m, monotone)
     linear = getattr(system, "is_linear", False)
@@ -375,7 +375,7 @@ def _run_compiled(system, x0, grid, theta, tol, newton, newton_tol, max_newton, 
     return code, int(step), "", compile_time or 0.0, stats
 
 
-def _check_model(system, x0, t0):
+def check_model(system, x0, t0):
     """Call a compiled model's functions once from Python: shapes and finiteness, errors naming the function."""
     n = x0.size
     m = np.atleast_1d(system.g_at(t0, x0)).size
@@ -488,9 +488,9 @@ def simulate_timestepping(
     idx, save_times = save_indices(grid, save_every, save_at)
     rec = Recorder(idx, n, m)
     monotone = system.law_arrays(m, grid.t0).monotone
-    use_compiled, reason = _choose_loop(system, m, monotone, backend, backend_options, compiled)
+    use_compiled, reason = choose_loop(system, m, monotone, backend, backend_options, compiled)
     if use_compiled and not system.is_linear:
-        _check_model(system, x0, grid.t0)
+        check_model(system, x0, grid.t0)
     if rec.wants(0):
         y0 = system.g_at(grid.t0, x0) if not system.is_linear else system.C @ x0 + system.input_e(grid.t0)
         rec.store(x0, np.full(m, np.nan), y0, np.zeros(m, np.int8), 0.0, 0, 0, False)
@@ -536,14 +536,14 @@ def simulate_timestepping(
         fields["lam"][0] = fields["lam"][1]
         fields["mode"][0] = fields["mode"][1]
     if save_times is not None and success:
-        t, fields = _interpolate(save_times, t, fields)
+        t, fields = interpolate(save_times, t, fields)
     return SimulationResult(
         t=t, success=success, status=status, message=message, method="timestepping", backend=backend_name,
         n_steps=grid.n_steps if success else int(step), wall_time=wall, extras=extras, **fields,
     )
 
 
-def _interpolate(times, t, fields):
+def interpolate(times, t, fields):
     """States linearly interpolated at ``times``; λ, y, mode and stats of the step containing each time."""
     j = np.clip(np.searchsorted(t, times, side="left"), 0, t.size - 1)
     i = np.maximum(j - 1, 0)

@@ -1,0 +1,418 @@
+r"""Batches: many trajectories of one system family at once, on every core.
+
+``simulate_batch`` runs the compiled step core of :mod:`nonsmooth.methods.compiled`
+— the very loop ``simulate`` runs for one trajectory — once per member, in a
+``numba.prange`` over members (diffrax's ``vmap`` of a single solve, in numba).
+Members differ by their initial state and their parameters: for a registered
+problem, ``params={name: (N,) values}`` builds each member's system from the
+problem's function (its own default ``x0`` too, e.g. the drill's γ0
+equilibrium); for a system with ``args``, ``params`` is an ``(N, k)`` array of
+argument vectors. LTI members with equal matrices share them.
+
+Memory does not grow with the number of steps: without ``t_eval`` a member
+keeps its final state and a summary folded in every step
+(:func:`nonsmooth.methods.compiled.summarise`). Members are independent: one
+that fails (no solution, Newton divergence, blow-up, a bad parameter value) is
+marked in ``success``/``status``/``message``; the others run on.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .._validate import check_t_span, positive
+from ..errors import ProblemError
+from ..onestep import DEFAULT_TOL
+from ..results import RunStatus
+from . import compiled as core
+from .timestepping import (
+    CHUNK,
+    NEWTON_MODES,
+    OUTCOMES,
+    Grid,
+    check_model,
+    choose_loop,
+    interpolate,
+    save_indices,
+    specialised_for,
+    step_data,
+    step_options,
+)
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """The members of a batch: final states, statuses and per-member summaries (arrays member-first).
+
+    Attributes
+    ----------
+    x_final : (N, n) states at the end of each member's run (at its failure for a failed member)
+    lam_final, mode_final : (N, m) the last step's multiplier and mode
+    success : (N,) bool
+    status : (N,) object array of :class:`~nonsmooth.RunStatus`
+    message : (N,) object array, empty for a success, else where and why it stopped
+    n_steps : (N,) steps taken
+    x_min, x_max : (N, n) extremes of each state over the steps with ``t ≥ summary_from``
+    n_switches : (N,) steps at which the mode vector changed
+    sliding_fraction : (N,) fraction of the summarised steps with a component in its interior mode
+        (sliding, stuck, in contact)
+    first_arrival : (N,) first time a component was in its interior mode (NaN: never)
+    t : (S,) the ``t_eval`` times, and ``x`` : (N, S, n) the states there (``None`` without ``t_eval``)
+    params : dict of the per-member parameter arrays (``{}`` when none varied)
+    wall_time, compile_time : float seconds
+    extras : dict
+    """
+
+    x_final: np.ndarray
+    lam_final: np.ndarray
+    mode_final: np.ndarray
+    success: np.ndarray
+    status: np.ndarray
+    message: np.ndarray
+    n_steps: np.ndarray
+    x_min: np.ndarray
+    x_max: np.ndarray
+    n_switches: np.ndarray
+    sliding_fraction: np.ndarray
+    first_arrival: np.ndarray
+    t: np.ndarray | None
+    x: np.ndarray | None
+    params: dict[str, Any]
+    wall_time: float
+    compile_time: float
+    extras: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def size(self) -> int:
+        """Number of members."""
+        return self.x_final.shape[0]
+
+    def summary(self) -> str:
+        """A few lines for humans."""
+        ok = int(self.success.sum())
+        steps = int(self.n_steps.sum())
+        lines = [f"members     {self.size}  ({ok} succeeded, {self.size - ok} failed)",
+                 f"steps       {steps} trajectory-steps",
+                 f"wall time   {self.wall_time:.3f} s  ({steps / max(self.wall_time, 1e-12):.3g} trajectory-steps/s; "
+                 f"{self.compile_time:.3f} s compile / cache load)"]
+        for status in sorted({str(s) for s in self.status} - {"success"}):
+            first = int(np.argmax(self.status.astype(str) == status))
+            lines.append(f"{status:11s} {int(np.sum(self.status.astype(str) == status))} members, e.g. member {first}: "
+                         f"{self.message[first]}")
+        return "\n".join(lines)
+
+
+def _members(system_or_problem, x0, t_span, params):
+    """``(systems, x0s (N, n), t_span, params, failures {i: message}, settings, name)``."""
+    from ..registry import Problem, get_problem, problem_parameters
+
+    failures: dict[int, str] = {}
+    if isinstance(system_or_problem, str):
+        name = system_or_problem
+        valid = problem_parameters(name)
+        params = {} if params is None else dict(params)
+        if not isinstance(params, dict):
+            raise ProblemError("params for a registered problem must be a dict {parameter name: (N,) values}")
+        unknown = sorted(set(params) - set(valid))
+        if unknown:
+            raise ProblemError(f"problem {name!r} has no parameter {', '.join(map(repr, unknown))}; "
+                               f"its parameters: {', '.join(valid)}")
+        columns = {k: np.atleast_1d(np.asarray(v)) for k, v in params.items()}
+        sizes = {k: c.shape[0] for k, c in columns.items()}
+        N = _batch_size(sizes, x0)
+        base = get_problem(name)
+        problems = []
+        for i in range(N):
+            try:
+                problems.append(get_problem(name, **{k: c[i].item() for k, c in columns.items()}) if columns else base)
+            except ProblemError as exc:
+                failures[i] = f"invalid parameters: {exc}"
+                problems.append(base)
+        systems = [p.system for p in problems]
+        default_x0 = np.array([p.x0 for p in problems])
+        t_span = base.t_span if t_span is None else t_span
+        return systems, _initial_states(x0, default_x0, N), t_span, columns, failures, base.settings, name
+    if isinstance(system_or_problem, Problem):
+        p = system_or_problem
+        systems, columns = _system_members(p.system, params)
+        N = len(systems) if columns else _batch_size({}, x0)
+        systems = systems * N if len(systems) == 1 else systems
+        return (systems, _initial_states(x0, p.x0[None, :], N), p.t_span if t_span is None else t_span, columns,
+                failures, p.settings, p.name)
+    if t_span is None or x0 is None:
+        raise ProblemError("simulate_batch(system, x0, t_span, ...) needs x0 and t_span (or pass a problem)")
+    systems, columns = _system_members(system_or_problem, params)
+    N = _batch_size({"params": len(systems)} if columns else {}, x0)
+    systems = systems * N if len(systems) == 1 else systems
+    return systems, _initial_states(x0, None, N), t_span, columns, failures, {}, ""
+
+
+def _system_members(system, params):
+    if params is None:
+        return [system], {}
+    if getattr(system, "args", None) is None:
+        raise ProblemError("params on a system need a system with args (its callables take p); this system has none "
+                           "— build it with args=..., or pass a registered problem's name")
+    P = np.asarray(params, dtype=float)
+    k = system.args.size
+    if P.ndim != 2 or P.shape[1] != k:
+        raise ProblemError(f"params for a system with args of length {k} must be an (N, {k}) array, got shape "
+                           f"{P.shape}")
+    if not np.all(np.isfinite(P)):
+        raise ProblemError("params must be finite")
+    return [system.with_args(row) for row in P], {"args": P}
+
+
+def _batch_size(sizes: dict, x0) -> int:
+    if len(set(sizes.values())) > 1:
+        raise ProblemError(f"every params array must have the same length N, got {sizes}")
+    N = next(iter(sizes.values()), None)
+    if x0 is not None and np.ndim(x0) == 2:
+        n_x0 = np.shape(x0)[0]
+        if N is not None and n_x0 != N:
+            raise ProblemError(f"x0 has {n_x0} rows but params have N = {N} members")
+        N = n_x0
+    if N is None:
+        raise ProblemError("a batch needs members: an (N, n) x0 or params with N values each")
+    if N < 1:
+        raise ProblemError("a batch needs at least one member")
+    return N
+
+
+def _initial_states(x0, default, N):
+    if x0 is None:
+        if default is None:
+            raise ProblemError("x0 is required for a system")
+        X = np.broadcast_to(default, (N, default.shape[-1]))
+    else:
+        arr = np.asarray(x0, dtype=float)
+        if arr.ndim == 1:
+            arr = np.broadcast_to(arr, (N, arr.size))
+        elif arr.ndim != 2:
+            raise ProblemError(f"x0 must be (n,) or (N, n), got shape {arr.shape}")
+        X = arr
+    if not np.all(np.isfinite(X)):
+        bad = int(np.argmax(~np.all(np.isfinite(X), axis=1)))
+        raise ProblemError(f"x0 must be finite; member {bad} has {X[bad]}")
+    return np.ascontiguousarray(X, dtype=float)
+
+
+def _stack(items: list, size: int = 1):
+    """Named tuples of arrays as one of arrays stacked on a new leading axis.
+
+    When every item is the same object: a read-only broadcast of it to length ``size`` (no copies).
+    """
+    first = items[0]
+    if all(it is first for it in items):
+        return type(first)(*(np.broadcast_to(a, (size,) + a.shape) for a in first))
+    return type(first)(*(np.ascontiguousarray(np.stack([it[j] for it in items])) for j in range(len(first))))
+
+
+def _dedup(values: list, key) -> list:
+    """``values`` with equal items (by ``key``) replaced by one shared object, so :func:`_stack` can broadcast."""
+    seen: dict = {}
+    return [seen.setdefault(key(v), v) for v in values]
+
+
+def _array_key(arrays) -> bytes:
+    return b"|".join(np.ascontiguousarray(a).tobytes() + str(np.shape(a)).encode() for a in arrays)
+
+
+def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: float | None = None,
+                   theta: float | None = None, t_eval=None, summary_from: float | None = None,
+                   workers: int | None = None, tol: float = DEFAULT_TOL, newton: str = "full",
+                   newton_tol: float = 1e-10, max_newton: int = 25) -> BatchResult:
+    """Simulate ``N`` members of one system family with the compiled time-stepping, in parallel.
+
+    Parameters
+    ----------
+    system_or_problem : LinearSystem, NonlinearSystem, Problem or str
+        A registered problem's name lets ``params`` vary its keyword parameters.
+    x0 : (N, n) or (n,) array_like, optional
+        Initial states (default: each member's problem's own).
+    t_span : (t0, t1), optional
+        Default: the problem's.
+    params : dict or (N, k) array, optional
+        ``{parameter name: (N,) values}`` for a problem name; an ``(N, k)`` array of ``args`` vectors for a
+        system with ``args``.
+    h, theta : float, optional
+        Step and θ (default: the problem's settings; ``h`` is required for a bare system).
+    t_eval : array_like, optional
+        Times at which every member's state is kept (``x`` of shape ``(N, S, n)``), interpolated as
+        ``simulate(save_at=...)`` does.
+    summary_from : float, optional
+        Summaries (min/max, switches, sliding fraction, first arrival) over ``t ≥ summary_from``
+        (default: the whole run).
+    workers : int, optional
+        Threads (default: every core numba sees).
+    tol, newton, newton_tol, max_newton
+        As for :func:`~nonsmooth.methods.timestepping.simulate_timestepping`.
+
+    Returns
+    -------
+    BatchResult
+        Member ``i`` is what ``simulate`` gives for that member alone (the same compiled step).
+    """
+    wall = time.perf_counter()
+    systems, X0, t_span, columns, failures, settings, name = _members(system_or_problem, x0, t_span, params)
+    t_span = check_t_span(t_span)
+    if h is None and "h" not in settings:
+        raise ProblemError("h is required (a bare system has no recommended settings)")
+    h = positive(h if h is not None else settings["h"], "h")
+    theta = float(theta if theta is not None else settings.get("theta", 1.0))
+    if not 0.0 <= theta <= 1.0:
+        raise ProblemError(f"theta must be in [0, 1], got {theta}")
+    if newton not in NEWTON_MODES:
+        raise ProblemError(f"newton must be one of {NEWTON_MODES}, got {newton!r}")
+    tol, newton_tol = positive(tol, "tol"), positive(newton_tol, "newton_tol")
+    if isinstance(max_newton, bool) or not isinstance(max_newton, (int, np.integer)) or max_newton < 1:
+        raise ProblemError(f"max_newton must be a positive integer, got {max_newton!r}")
+    if h > t_span[1] - t_span[0]:
+        raise ProblemError(f"h = {h} exceeds the length of t_span = {t_span}")
+    N = X0.shape[0]
+    first = systems[0]
+    n, m = first.dimensions(np.array(X0[0]))
+    for i, s in enumerate(systems):
+        if type(s) is not type(first) or (not first.is_linear and s.f is not first.f) or s.law.__class__ is not \
+                first.law.__class__:
+            raise ProblemError(f"member {i} is not of the same system family as member 0 (type, functions, law)")
+    monotone = first.law_arrays(m, t_span[0]).monotone
+    use_compiled, why = choose_loop(first, m, monotone, "auto", None, None)
+    if not use_compiled:
+        raise ProblemError(f"simulate_batch runs the compiled loop, which this system cannot take: {why}")
+    if not first.is_linear:
+        check_model(first, X0[0], t_span[0])
+    grid = Grid.build(t_span, h)
+    idx, save_times = save_indices(grid, 1, t_eval) if t_eval is not None else (np.zeros(0, np.int64), None)
+
+    t_c = time.perf_counter()
+    spec = specialised_for(first, m)
+    compile_time = time.perf_counter() - t_c
+    timed_bounds = spec.tabulate is not None
+    tabs = _member_tables(systems, m, grid, timed_bounds)
+    datas = _stack(_dedup([step_data(s, grid, theta, np.ascontiguousarray(s.law_arrays(m, grid.t0).sign, float), m)
+                           for s in _dedup(systems, _system_key)], _array_key), size=N)
+    P = np.ascontiguousarray(columns["args"]) if "args" in columns else np.array(
+        [np.empty(0) if s.args is None else s.args for s in systems], dtype=float).reshape(N, -1)
+    opts = step_options(first, theta, tol, newton, newton_tol, max_newton)
+    core_grid = core.StepGrid(float(grid.t0), float(grid.h), float(grid.t1), int(grid.n_steps))
+
+    S = idx.size
+    X, LAM, MODE = X0.copy(), np.zeros((N, m)), np.zeros((N, m), dtype=np.int8)
+    COUNTERS = np.zeros((N, 4), dtype=np.int64)
+    SUMM = np.empty((N, core.summary_size(n)))
+    SUMM[:, core.SUMM_T_FROM] = -np.inf if summary_from is None else float(summary_from)
+    SUMM[:, core.SUMM_STEPS:core.SUMM_ARRIVAL] = 0.0
+    SUMM[:, core.SUMM_ARRIVAL] = np.nan
+    SUMM[:, core.SUMM_MIN:core.SUMM_MIN + n] = np.inf
+    SUMM[:, core.SUMM_MIN + n:] = -np.inf
+    OX, OLAM, OY = np.full((N, S, n), np.nan), np.full((N, S, m), np.nan), np.full((N, S, m), np.nan)
+    OMODE, ORES = np.zeros((N, S, m), dtype=np.int8), np.zeros((N, S))
+    OITER, ONEWT, OAMB = np.zeros((N, S), dtype=np.int64), np.zeros((N, S), dtype=np.int64), np.zeros((N, S), bool)
+    if S and idx[0] == 0:
+        OX[:, 0] = X0
+        COUNTERS[:, core.COUNT_POS] = 1
+    CODES, STEPS = np.zeros(N, dtype=np.int64), np.zeros(N, dtype=np.int64)
+    args = (core_grid, opts, datas, P, tabs, timed_bounds, CHUNK, X, LAM, MODE, COUNTERS, SUMM, idx, OX, OLAM, OY,
+            OMODE, ORES, OITER, ONEWT, OAMB, CODES, STEPS)
+    compile_time += core.warm_up(spec.batch, *args)
+    _run_with_threads(spec.batch, args, workers)
+    wall = time.perf_counter() - wall
+    return _result(X, LAM, MODE, CODES, STEPS, SUMM, failures, grid, n, idx, save_times, OX, OLAM, OY, OMODE, ORES,
+                   OITER, ONEWT, OAMB, columns, wall, compile_time, name)
+
+
+def _system_key(system) -> bytes:
+    """Members with equal step matrices (LTI) or model data (nonlinear) share them."""
+    if system.is_linear:
+        return _array_key([system.A, system.B, system.C, system.D] + [v for v in (system.a, system.e)
+                                                                     if not callable(v)]) + bytes([callable(system.a)])
+    return _array_key([np.zeros(0) if system._G_const is None else system._G_const, system.D_matrix(1)])
+
+
+#: Largest total size (bytes) of per-member tables of Python-callable time-dependent bounds or inputs.
+TABLE_BYTES_LIMIT = 2 << 30
+
+
+def _member_tables(systems, m, grid, timed_bounds):
+    """The law bounds and LTI inputs of every member, stacked (broadcast when all members have the same).
+
+    Numba time-dependent bounds are tabulated inside the batch kernel (``timed_bounds``); Python
+    callables are tabulated here over the whole horizon, per member — refused beyond
+    :data:`TABLE_BYTES_LIMIT`.
+    """
+    from .timestepping import StepTables
+
+    K = grid.n_steps
+    first = StepTables(systems[0], m, grid)
+    per_member_rows = (K if (first.timed_law and not timed_bounds) else 1) * 4 * m + (
+        (K + 1) * systems[0].n + K * m if first.timed_inputs else 0)
+    if per_member_rows * 8 * len(systems) > TABLE_BYTES_LIMIT:
+        raise ProblemError(f"the members' time-dependent bounds/inputs are Python functions: their tables over "
+                           f"{K} steps would take {per_member_rows * 8 * len(systems) / 2**30:.1f} GiB; write them "
+                           "as numba functions (tabulated inside the kernel) or run fewer members or steps")
+    rows = []
+    for s in _dedup(systems, lambda s: (id(s.law), _array_key([] if s.args is None else [s.args]),
+                                        id(getattr(s, "a", None)), id(getattr(s, "e", None)))):
+        tables = StepTables(s, m, grid)
+        if timed_bounds:
+            lb = ub = slb = sub = np.zeros((1, m))
+        else:
+            lb, ub, slb, sub = tables._bounds(0, K)
+        a, e = tables._inputs(0, K)
+        rows.append(core.Tables(lb, ub, slb, sub, a, e))
+    return _stack(_dedup(rows, _array_key))
+
+
+def _run_with_threads(kernel, args, workers):
+    import numba
+
+    if workers is None:
+        kernel(*args)
+        return
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise ProblemError(f"workers must be a positive integer, got {workers!r}")
+    previous = numba.get_num_threads()
+    numba.set_num_threads(min(int(workers), numba.config.NUMBA_NUM_THREADS))
+    try:
+        kernel(*args)
+    finally:
+        numba.set_num_threads(previous)
+
+
+def _result(X, LAM, MODE, CODES, STEPS, SUMM, failures, grid, n, idx, save_times, OX, OLAM, OY, OMODE, ORES, OITER,
+            ONEWT, OAMB, columns, wall, compile_time, name) -> BatchResult:
+    N = X.shape[0]
+    status = np.empty(N, dtype=object)
+    message = np.empty(N, dtype=object)
+    for i in range(N):
+        if i in failures:
+            status[i], message[i] = RunStatus.MODEL_ERROR, failures[i]
+        elif CODES[i] == core.OK:
+            status[i], message[i] = RunStatus.SUCCESS, ""
+        else:
+            st, what = OUTCOMES[int(CODES[i])]
+            status[i] = st
+            message[i] = f"step {int(STEPS[i])} (t = {float(grid.time(STEPS[i] + 1)):.6g}): {what}"
+    success = np.array([s == RunStatus.SUCCESS for s in status], dtype=bool)
+    steps = np.maximum(SUMM[:, core.SUMM_STEPS], 1.0)
+    t = x = None
+    if save_times is not None:
+        t = save_times
+        x = np.full((N, save_times.size, n), np.nan)
+        tk = np.asarray(grid.time(idx), dtype=float)
+        for i in np.flatnonzero(success):
+            _, fields = interpolate(save_times, tk, {"x": OX[i]})
+            x[i] = fields["x"]
+    return BatchResult(
+        x_final=X, lam_final=LAM, mode_final=MODE, success=success, status=status, message=message,
+        n_steps=np.where(success, grid.n_steps, STEPS), x_min=SUMM[:, core.SUMM_MIN:core.SUMM_MIN + n].copy(),
+        x_max=SUMM[:, core.SUMM_MIN + n:].copy(), n_switches=SUMM[:, core.SUMM_SWITCHES].astype(np.int64),
+        sliding_fraction=SUMM[:, core.SUMM_INTERIOR] / steps, first_arrival=SUMM[:, core.SUMM_ARRIVAL].copy(),
+        t=t, x=x, params={k: v for k, v in columns.items()}, wall_time=wall, compile_time=compile_time,
+        extras={"problem": name, "h": grid.h, "n_steps": grid.n_steps},
+    )

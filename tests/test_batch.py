@@ -1,0 +1,97 @@
+"""Batches: every member is what ``simulate`` gives for it alone; failures stay with their member."""
+
+import numpy as np
+import pytest
+
+import nonsmooth as ns
+
+numba_models = pytest.importorskip("numba_models")
+
+
+def _members_match(batch, runs, atol):
+    for i, r in enumerate(runs):
+        assert batch.success[i] and r.success
+        np.testing.assert_allclose(batch.x_final[i], r.x[-1], rtol=0, atol=atol)
+        np.testing.assert_allclose(batch.lam_final[i], r.lam[-1], rtol=0, atol=atol)
+        np.testing.assert_allclose(batch.x_min[i], r.x[1:].min(axis=0), rtol=0, atol=atol)
+        np.testing.assert_allclose(batch.x_max[i], r.x[1:].max(axis=0), rtol=0, atol=atol)
+        switched = np.any(r.mode[2:] != r.mode[1:-1], axis=1)
+        assert batch.n_switches[i] == int(switched.sum())
+        interior = np.any(r.mode[1:] == ns.results.MODE_INTERIOR, axis=1)
+        assert batch.sliding_fraction[i] == pytest.approx(interior.mean(), abs=1e-12)
+        if interior.any():
+            assert batch.first_arrival[i] == pytest.approx(r.t[1:][interior][0], abs=1e-12)
+
+
+@pytest.mark.parametrize("name", ["watt", "chua", "stiction"])
+def test_lti_members_equal_simulate(name):
+    p = ns.get_problem(name, t_span=(0.0, 5.0))
+    rng = np.random.default_rng(1)
+    x0 = p.x0 + 0.2 * rng.normal(size=(6, p.x0.size))
+    if name == "stiction":
+        x0[:, 1] = 0.0
+    batch = ns.simulate_batch(p, x0=x0)
+    runs = [ns.simulate(p, x0=row) for row in x0]
+    _members_match(batch, runs, atol=1e-12)
+
+
+def test_problem_parameters_and_their_own_start():
+    g1 = np.array([0.2, 0.5, 0.8, 1.2])  # 1.2 > a/2: the drill sticks
+    batch = ns.simulate_batch("drill", params={"gamma1": g1, "M": [5.0, 4.0, 6.0, 5.0]}, t_span=(0.0, 8.0))
+    runs = [ns.simulate(ns.get_problem("drill", gamma1=g, M=M, t_span=(0.0, 8.0)))
+            for g, M in zip(g1, [5.0, 4.0, 6.0, 5.0])]
+    _members_match(batch, runs, atol=1e-10)
+    assert batch.sliding_fraction[3] > 0.5 and batch.sliding_fraction[0] == 0.0
+    starts = ns.simulate_batch("drill", params={"gamma0": [0.1, 0.5]}, t_span=(0.0, 0.5))
+    np.testing.assert_allclose(starts.x_min[:, 0], [ns.get_problem("drill", gamma0=g).x0[0] for g in (0.1, 0.5)],
+                               atol=1e-9)  # each member started at its own γ0 equilibrium
+
+
+def test_system_args_as_an_array_and_t_eval():
+    system = ns.NonlinearSystem(numba_models.f, [[0.0], [-1.0]], numba_models.g,
+                                ns.Relay(numba_models.lb, numba_models.ub), args=[1.0, 0.1, 0.3])
+    P = np.array([[1.0, 0.1, 0.3], [2.0, 0.0, 0.1], [0.5, 0.3, 0.6]])
+    t_eval = np.linspace(0.0, 6.0, 13)
+    batch = ns.simulate_batch(system, [1.0, 0.0], (0.0, 6.0), params=P, h=1e-2, t_eval=t_eval)
+    runs = [ns.simulate(system.with_args(row), [1.0, 0.0], (0.0, 6.0), h=1e-2, save_at=t_eval) for row in P]
+    _members_match(batch, [ns.simulate(system.with_args(row), [1.0, 0.0], (0.0, 6.0), h=1e-2) for row in P], 1e-10)
+    assert batch.x.shape == (3, 13, 2)
+    for i, r in enumerate(runs):
+        np.testing.assert_allclose(batch.x[i], r.x, rtol=0, atol=1e-10)
+
+
+def test_a_failing_member_marks_only_itself():
+    system = ns.NonlinearSystem(numba_models.f_cubic, [[-1.0]], numba_models.g_identity, ns.Sign(), args=[0.0])
+    P = np.array([[-1.0], [5.0], [-0.5]])  # the middle member blows up
+    batch = ns.simulate_batch(system, [2.0], (0.0, 2.0), params=P, h=1e-2)
+    assert batch.success.tolist() == [True, False, True]
+    assert batch.status[1] in (ns.RunStatus.NONFINITE, ns.RunStatus.NEWTON_FAILED)
+    assert batch.message[1].startswith("step ") and batch.message[0] == ""
+    bad = ns.simulate_batch("drill", params={"gamma0": [0.1, 5.0]}, t_span=(0.0, 1.0))  # 5 > a/2: no equilibrium
+    assert bad.success.tolist() == [True, False] and "gamma0" in bad.message[1]
+
+
+def test_bad_input_is_refused_before_any_work():
+    with pytest.raises(ns.ProblemError, match="x0 has 3 rows but params have N = 2"):
+        ns.simulate_batch("drill", x0=np.zeros((3, 3)), params={"gamma1": [0.1, 0.2]})
+    with pytest.raises(ns.ProblemError, match="no parameter 'gama1'.*gamma1"):
+        ns.simulate_batch("drill", params={"gama1": [0.1]})
+    watt = ns.get_problem("watt").system
+    with pytest.raises(ns.ProblemError, match="params on a system need a system with args"):
+        ns.simulate_batch(watt, np.zeros(3), (0, 1), params=[[1.0]], h=1e-2)
+    with pytest.raises(ns.ProblemError, match="x0 must be finite; member 1"):
+        ns.simulate_batch(watt, [[0, 0, 0], [np.nan, 0, 0]], (0, 1), h=1e-2)
+    with pytest.raises(ns.ProblemError, match="same length N"):
+        ns.simulate_batch("drill", params={"gamma1": [0.1, 0.2], "M": [1.0]})
+    with pytest.raises(ns.ProblemError, match="h is required"):
+        ns.simulate_batch(watt, np.zeros((2, 3)), (0, 1))
+
+
+def test_workers_limit_gives_the_same_members():
+    p = ns.get_problem("watt", t_span=(0.0, 3.0))
+    x0 = p.x0 + np.linspace(-0.5, 0.5, 8)[:, None]
+    a = ns.simulate_batch(p, x0=x0, workers=1)
+    b = ns.simulate_batch(p, x0=x0)
+    np.testing.assert_array_equal(a.x_final, b.x_final)
+    with pytest.raises(ns.ProblemError, match="workers"):
+        ns.simulate_batch(p, x0=x0, workers=0)
