@@ -201,14 +201,14 @@ def _initial_states(x0, default, N):
     return np.ascontiguousarray(X, dtype=float)
 
 
-def _stack(items: list, size: int = 1):
-    """Named tuples of arrays as one of arrays stacked on a new leading axis.
+def _stack(items: list):
+    """Named tuples of arrays as one of arrays stacked on a new leading axis (C-contiguous).
 
-    When every item is the same object: a read-only broadcast of it to length ``size`` (no copies).
+    When every item is the same object the leading axis has length 1: the kernel shares it.
     """
     first = items[0]
     if all(it is first for it in items):
-        return type(first)(*(np.broadcast_to(a, (size,) + a.shape) for a in first))
+        return type(first)(*(np.ascontiguousarray(a)[None] for a in first))
     return type(first)(*(np.ascontiguousarray(np.stack([it[j] for it in items])) for j in range(len(first))))
 
 
@@ -295,7 +295,7 @@ def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: f
     timed_bounds = spec.tabulate is not None
     tabs = _member_tables(systems, m, grid, timed_bounds)
     datas = _stack(_dedup([step_data(s, grid, theta, np.ascontiguousarray(s.law_arrays(m, grid.t0).sign, float), m)
-                           for s in _dedup(systems, _system_key)], _array_key), size=N)
+                           for s in _dedup(systems, _system_key)], _array_key))
     P = np.ascontiguousarray(columns["args"]) if "args" in columns else np.array(
         [np.empty(0) if s.args is None else s.args for s in systems], dtype=float).reshape(N, -1)
     opts = step_options(first, theta, tol, newton, newton_tol, max_newton)

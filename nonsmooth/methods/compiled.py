@@ -543,14 +543,16 @@ def _no_bounds(times, p, lb, ub):
 # -- batches: the same loop, mapped over members -------------------------------------------------------
 
 
-def lti_data_of(datas, i):
-    """Member ``i``'s LTI step matrices (``datas`` holds them stacked on a leading axis)."""
+def lti_data_of(datas, member):
+    """Member ``i``'s LTI step matrices (``datas`` holds them stacked on a leading axis; length 1: shared)."""
+    i = member if datas.P.shape[0] > 1 else 0
     return LTIData(datas.P[i], datas.c0[i], datas.Bh[i], datas.Ms[i], datas.Sh[i], datas.Pl[i], datas.c0l[i],
                    datas.Bhl[i], datas.Msl[i], datas.Shl[i], datas.C[i], datas.D[i], datas.e[i], datas.sign[i])
 
 
-def nonlinear_data_of(datas, i):
-    """Member ``i``'s nonlinear model data."""
+def nonlinear_data_of(datas, member):
+    """Member ``i``'s nonlinear model data (shared when the leading axis has length 1)."""
+    i = member if datas.D.shape[0] > 1 else 0
     return NonlinearData(datas.G[i], datas.D[i], datas.sign[i])
 
 
