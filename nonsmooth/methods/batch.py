@@ -214,8 +214,16 @@ def _stack(items: list):
 
 def _dedup(values: list, key) -> list:
     """``values`` with equal items (by ``key``) replaced by one shared object, so :func:`_stack` can broadcast."""
+    if all(v is values[0] for v in values):
+        return values
     seen: dict = {}
     return [seen.setdefault(key(v), v) for v in values]
+
+
+def _per_unique(items: list, fn) -> list:
+    """``[fn(item) for item in items]``, ``fn`` called once per distinct object (shared results)."""
+    done: dict = {}
+    return [done[id(it)] if id(it) in done else done.setdefault(id(it), fn(it)) for it in items]
 
 
 def _array_key(arrays) -> bytes:
@@ -294,8 +302,8 @@ def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: f
     compile_time = time.perf_counter() - t_c
     timed_bounds = spec.tabulate is not None
     tabs = _member_tables(systems, m, grid, timed_bounds)
-    datas = _stack(_dedup([step_data(s, grid, theta, np.ascontiguousarray(s.law_arrays(m, grid.t0).sign, float), m)
-                           for s in _dedup(systems, _system_key)], _array_key))
+    datas = _stack(_dedup(_per_unique(_dedup(systems, _system_key), lambda s: step_data(
+        s, grid, theta, np.ascontiguousarray(s.law_arrays(m, grid.t0).sign, float), m)), _array_key))
     P = np.ascontiguousarray(columns["args"]) if "args" in columns else np.array(
         [np.empty(0) if s.args is None else s.args for s in systems], dtype=float).reshape(N, -1)
     opts = step_options(first, theta, tol, newton, newton_tol, max_newton)
@@ -355,17 +363,18 @@ def _member_tables(systems, m, grid, timed_bounds):
         raise ProblemError(f"the members' time-dependent bounds/inputs are Python functions: their tables over "
                            f"{K} steps would take {per_member_rows * 8 * len(systems) / 2**30:.1f} GiB; write them "
                            "as numba functions (tabulated inside the kernel) or run fewer members or steps")
-    rows = []
-    for s in _dedup(systems, lambda s: (id(s.law), _array_key([] if s.args is None else [s.args]),
-                                        id(getattr(s, "a", None)), id(getattr(s, "e", None)))):
-        tables = StepTables(s, m, grid)
+    def tables_of(system):
+        tables = StepTables(system, m, grid)
         if timed_bounds:
             lb = ub = slb = sub = np.zeros((1, m))
         else:
             lb, ub, slb, sub = tables._bounds(0, K)
         a, e = tables._inputs(0, K)
-        rows.append(core.Tables(lb, ub, slb, sub, a, e))
-    return _stack(_dedup(rows, _array_key))
+        return core.Tables(lb, ub, slb, sub, a, e)
+
+    same_inputs = _dedup(systems, lambda s: (id(s.law), _array_key([] if s.args is None else [s.args]),
+                                             id(getattr(s, "a", None)), id(getattr(s, "e", None))))
+    return _stack(_dedup(_per_unique(same_inputs, tables_of), _array_key))
 
 
 def _run_with_threads(kernel, args, workers):
