@@ -134,12 +134,49 @@ def test_compare_prints_a_row_per_backend(capsys, tmp_path):
                          "--backends", "auto,closed_form,lemke", "--out", str(md))
     assert code == 0, err
     body = out.split("\n\n")[1].splitlines()
-    assert body[0].split()[:2] == ["backend", "status"]
+    assert body[0].split()[:2] == ["backend", "status"] and "solve µs/step" in body[0]
     names = [line.split()[0] for line in body[2:5]]
     assert names == ["auto", "closed_form", "lemke"]
-    assert all("success" in line for line in body[2:5])
-    assert "reference: event-driven" in out
-    assert open(md).read().count("| success |") == 3
+    assert body[5].startswith("compiled loop (closed_form)")  # the compiled loop, on its own row
+    assert all("success" in line for line in body[2:6])
+    assert "reference: event-driven" in out and "not comparable with the solve times" in out
+    assert open(md).read().count("| success |") == 4
+
+
+def _noisy_simulate(monkeypatch):
+    """Make every run of the backends write to fd 1 past sys.stdout, as a native solver's banner does."""
+    import ctypes
+
+    import nonsmooth.methods
+
+    libc = ctypes.CDLL(None)
+    real = nonsmooth.methods.simulate
+
+    def noisy(*args, **kwargs):
+        os.write(1, b"NATIVE BANNER (write)\n")
+        libc.printf(b"NATIVE BANNER (printf)\n")  # C stdio: block-buffered when fd 1 is a file
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(nonsmooth.methods, "simulate", noisy)
+
+
+def test_compare_keeps_native_banners_off_stdout(capfd, monkeypatch):
+    _noisy_simulate(monkeypatch)
+    code = cli.main(["compare", "watt", "--t-end", "1", "--h", "0.01", "--backends", "auto,lemke", "--no-reference"])
+    out, err = capfd.readouterr()
+    assert code == 0, err
+    assert "BANNER" not in out and out.startswith("watt: time-stepping")
+    assert "NATIVE BANNER (write)" in err and "NATIVE BANNER (printf)" in err
+    print("after")  # stdout is restored
+    assert capfd.readouterr().out == "after\n"
+
+
+def test_compare_with_highs_prints_only_the_table(capfd):
+    code = cli.main(["compare", "watt", "--t-end", "0.2", "--h", "0.01", "--backends", "qpsolvers:highs",
+                     "--no-reference"])
+    out, err = capfd.readouterr()
+    assert code == 0, err
+    assert "HiGHS" not in out and out.startswith("watt: time-stepping")
 
 
 def test_figures_writes_the_requested_files(capsys, tmp_path):
