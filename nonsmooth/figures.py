@@ -37,11 +37,18 @@ import numpy as np
 #: Steps over each problem's span for the overview figures and the demo (quick: / 10):
 #: linear systems run the compiled loop, nonlinear ones Newton in Python.
 STEPS = {"linear": 20_000, "nonlinear": 3_000}
-#: Per-problem settings that override ``h = span / steps`` (see each problem's docstring).
+#: Per-problem settings that override ``h = span / steps`` for problems that carry no ``settings``
+#: of their own (a registered Problem's ``settings`` come first: see :func:`run_settings`).
 RUN_SETTINGS: dict[str, dict] = {
     # implicit Euler keeps the hidden attractor only for h <~ 5e-4; θ = 1/2 keeps it up to ~5e-3
     "chua": {"h": 1e-3, "theta": 0.5},
 }
+
+
+def run_settings(problem) -> dict:
+    """The time-stepping settings of a problem: its own ``settings`` if it has them, else :data:`RUN_SETTINGS`."""
+    own = getattr(problem, "settings", None)
+    return dict(own) if own else dict(RUN_SETTINGS.get(problem.name, {}))
 
 
 def _log_none(*_args, **_kw) -> None:
@@ -121,12 +128,13 @@ def friction_laws(quick: bool = False):
     from .registry import get_problem
 
     plt = plot._pyplot()
-    fig, axes = plt.subplots(1, 3, figsize=(11.0, 3.4))
+    fig, axes = plt.subplots(1, 3, figsize=(12.0, 3.8), layout="constrained")
     plot.law_characteristic(Sign(), ax=axes[0], y_range=(-2, 2), negate=True, xlabel="ω", ylabel="λ = M_f",
                             title="Coulomb friction")
     alpha = float(get_problem("stiction").params.get("alpha", 1.5))
     plot.law_characteristic(Stiction(dynamic=(-1, 1), static=(-alpha, alpha)), ax=axes[1], y_range=(-2, 2),
-                            negate=True, xlabel="σ", ylabel="φ", title=f"stiction, static [−{alpha:g}, {alpha:g}]")
+                            negate=True, xlabel="σ", ylabel="φ", title=f"stiction, static [−{alpha:g}, {alpha:g}]",
+                            legend="below")
     drill = get_problem("drill")
     gamma, M = float(drill.params["gamma1"]), float(drill.params["M"])
     plot.law_characteristic(Relay(-gamma, gamma * M), ax=axes[2], y_range=(-1, 1), negate=True,
@@ -134,7 +142,6 @@ def friction_laws(quick: bool = False):
                             title=f"drill: asymmetric locking (γ = {gamma:g}, M = {M:g})")
     for ax in axes:
         ax.set_ylabel(ax.get_ylabel().lstrip("−"))
-    fig.tight_layout()
     return fig
 
 
@@ -155,34 +162,114 @@ def _watt(quick):
     return p, _span(p, quick, quick_fraction=0.5)
 
 
+def _turns(y: np.ndarray) -> int:
+    """How often ``y`` changes direction (local extrema of a sampled curve)."""
+    d = np.sign(np.diff(y))
+    d = d[d != 0]
+    return int(np.count_nonzero(d[1:] != d[:-1]))
+
+
+def chatter_window(intervals, t, y, h: float, *, steps: int = 40) -> tuple[float, float]:
+    """The zoom window of ``watt_ode45``: where the exact solution slides and the ODE's chattering shows most.
+
+    Parameters
+    ----------
+    intervals : sequence of (start, end)
+        Where the exact (time-stepping) solution slides, ``y1 = 0`` exactly
+        (:func:`nonsmooth.plot.sliding_intervals` of its mode).
+    t, y : arrays
+        The ordinary-sign ODE's times and ``y1``, on its grid of step ``h``.
+    steps : int
+        Width of the window in ODE steps (at most a third of an interval).
+
+    Returns
+    -------
+    (a, b)
+        A window of that width inside a sliding interval, one width clear of both of its
+        ends (the ODE solution arrives at 0 a little later than the exact one), at which
+        the ODE's ``y1`` changes direction most often (the earliest such window on a tie).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> t = np.arange(0.0, 10.0, 0.01)
+    >>> y = np.where((t > 4) & (t < 9), 1e-3 * (-1.0) ** np.arange(t.size), np.sin(t))
+    >>> a, b = chatter_window([(0.5, 0.5), (4.0, 9.0)], t, y, 0.01)
+    >>> 4.0 < a < b < 9.0, round(b - a, 6)
+    (True, 0.4)
+    """
+    t, y = np.asarray(t, dtype=float), np.asarray(y, dtype=float)
+    best, best_turns = None, -1
+    for a, b in intervals:
+        a, b = float(a), float(b)
+        width = min(steps * float(h), (b - a) / 3)
+        if width <= 2 * float(h):
+            continue
+        for start in np.arange(a + width, b - 2 * width + 1e-12, width / 2):
+            inside = (t >= start) & (t <= start + width)
+            turns = _turns(y[inside])
+            if turns > best_turns:
+                best, best_turns = (round(float(start), 12), round(float(start + width), 12)), turns
+    if best is None:
+        from .errors import ProblemError
+
+        raise ProblemError("the exact solution has no sliding interval long enough to zoom into")
+    return best
+
+
+#: Step of the explicit integration of the ordinary-sign ODE in ``watt_ode45``.
+ODE_STEP = 1e-2
+
+
+def watt_ode45_data(quick: bool = False):
+    """What ``watt_ode45`` draws: ``(t, x)`` of the ordinary-sign RK4, the exact solution, the zoom window."""
+    from . import plot
+    from .methods import simulate
+
+    p, span = _watt(quick)
+    t, x = rk4(ordinary_rhs(p.system), p.x0, span, ODE_STEP)
+    exact = simulate(p.system, p.x0, span, h=1e-3)
+    window = chatter_window(plot.sliding_intervals(exact.t, exact.mode[:, 0]), t, x[:, 0], ODE_STEP)
+    return t, x, exact, window
+
+
 def watt_ode45(quick: bool = False):
     """The Watt governor with the ordinary sign (``sign 0 = 0``) by an explicit Runge–Kutta method.
 
     An adaptive RK45 at ode45's default tolerances (rtol 1e-3, atol 1e-6) cannot pass the
     first sliding phase in reasonable time: its step collapses to ~3e-5 as ``y1`` chatters
     across 0 (about 5 000 steps to reach t = 4.4 here). A fixed step shows what such a
-    solver produces: ``y1`` oscillates about 0 with amplitude O(h) where the inclusion slides.
+    solver produces: where the inclusion slides (``y1 = 0`` exactly), ``y1`` of the ODE
+    chatters about 0 with amplitude O(h). The zoom is a window inside the longest sliding
+    interval of the exact (time-stepping) solution (:func:`chatter_window`), drawn over it.
     """
     from . import plot
 
-    p, span = _watt(quick)
-    h = 1e-2
-    t, x = rk4(ordinary_rhs(p.system), p.x0, span, h)
+    t, x, exact, (a, b) = watt_ode45_data(quick)
     plt = plot._pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(11.0, 3.8))
+    fig, axes = plt.subplots(1, 2, figsize=(12.0, 4.2), layout="constrained", width_ratios=[1.2, 1.0])
+    ax = axes[0]
     for i in range(x.shape[1]):
-        axes[0].plot(t, x[:, i], lw=0.9, label=f"y{i + 1}")
-    axes[0].set_xlabel("t")
-    axes[0].legend(fontsize="small")
-    axes[0].set_title(f"ordinary sign (sign 0 = 0), explicit RK4, h = {h:g}")
-    near = np.flatnonzero((np.abs(x[:, 0]) < 5 * h) & (t > span[0] + 10 * h))
-    start = t[near[0]] if near.size else span[0]
-    window = (t >= start) & (t <= start + 0.05 * (span[1] - span[0]))
-    axes[1].plot(t[window], x[window, 0], lw=0.7, color="C0", marker=".", ms=2)
-    axes[1].set_xlabel("t")
-    axes[1].set_ylabel("y1")
-    axes[1].set_title(f"zoom: y1 oscillates about 0 (|y1| up to {np.abs(x[window, 0]).max():.1e})")
-    fig.tight_layout()
+        ax.plot(t, x[:, i], lw=0.9, label=f"y{i + 1}")
+    ax.axvspan(a, b, color="C3", alpha=0.25, lw=0, label="zoom window")
+    ax.set_xlabel("t")
+    ax.set_ylabel("state")
+    ax.set_title(f"ordinary sign (sign 0 = 0), explicit RK4, h = {ODE_STEP:g}", fontsize="medium")
+    plot._legend(ax, "below", ncol=4)
+    ax = axes[1]
+    inside = (t >= a) & (t <= b)
+    ax.axhline(0.0, color="0.6", lw=0.6)
+    keep = (exact.t >= a) & (exact.t <= b)
+    ax.plot(exact.t[keep], exact.x[keep, 0], color="k", lw=2.0, label="differential inclusion (time-stepping): "
+                                                                      "slides, y1 = 0")
+    ax.plot(t[inside], x[inside, 0], lw=0.8, color="C0", marker=".", ms=4, label="ODE with sign 0 = 0 (RK4)")
+    amplitude = float(np.abs(x[inside, 0]).max()) if inside.any() else 0.0
+    ax.set_xlim(a, b)
+    ax.set_xlabel("t")
+    ax.set_ylabel("y1")
+    ax.set_title(f"zoom, t in [{a:.4g}, {b:.4g}]: the inclusion slides, the ODE chatters (|y1| up to "
+                 f"{amplitude:.1e})", fontsize="medium")
+    plot._legend(ax, "below", ncol=1)
     return fig
 
 
@@ -195,19 +282,20 @@ def watt_filippov(quick: bool = False):
     res = simulate(p.system, p.x0, span, h=_h(span, quick), backend="auto")
     ref = _event_or_none(p, span, t_eval=np.linspace(*span, 1500))
     plt = plot._pyplot()
-    fig = plt.figure(figsize=(11.0, 4.0))
-    ax = fig.add_subplot(1, 2, 1)
-    plot.time_series(res, ax=ax, labels=["y1", "y2", "y3"],
-                     title=f"time-stepping h = {res.t[1] - res.t[0]:g} ({res.backend})")
+    fig = plt.figure(figsize=(12.0, 4.6), layout="constrained")
+    grid = fig.add_gridspec(1, 2, width_ratios=[1.3, 1.0])
+    ax = fig.add_subplot(grid[0, 0])
+    plot.time_series(res, ax=ax, problem=p, legend=None,
+                     title=f"time-stepping, h = {res.t[1] - res.t[0]:g}, backend {res.backend}")
     if ref is not None:
         for i in range(ref.x.shape[1]):
             ax.plot(ref.t, ref.x[:, i], ":", color="k", lw=0.8, label="event-driven (Filippov)" if i == 0 else None)
-        ax.legend(fontsize="small")
-    ax3 = fig.add_subplot(1, 2, 2, projection="3d")
-    plot.phase_portrait(res, ax=ax3, labels=["y1", "y2", "y3"], title="rest segment y1 = y3 = 0, |y2| ≤ 1")
+    plot._legend(ax, "right")
+    ax3 = fig.add_subplot(grid[0, 1], projection="3d")
+    plot.phase_portrait(res, ax=ax3, problem=p, mark_end=True, legend=None,
+                        title="approaching the rest segment y1 = y3 = 0, |y2| ≤ 1")
     ax3.plot([0, 0], [-1, 1], [0, 0], color="C3", lw=3, label="rest segment")
-    ax3.legend(fontsize="small")
-    fig.tight_layout()
+    ax3.legend(loc="upper left", fontsize="small", frameon=False)
     return fig
 
 
@@ -226,23 +314,24 @@ def drill_load_jump(quick: bool = False):
     a = float(base.params["a"])
     stuck = get_problem("drill", gamma1=0.6 * a)
     plt = plot._pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(11.0, 3.8), sharey=False)
+    fig, axes = plt.subplots(1, 2, figsize=(12.0, 4.2), sharey=False, layout="constrained")
     for ax, p in zip(axes, (base, stuck)):
         span = _span(p, quick, quick_fraction=0.5)
         res = _drill_case(p, span, quick)
         g1, tau = float(p.params["gamma1"]), float(p.params["tau"])
-        plot.time_series(res, ax=ax, labels=["s", "y", "x"],
-                         title=f"γ1 = {g1:g} {'<' if g1 < a / 2 else '>'} a/2 = {a / 2:g}")
-        ax.axvline(tau, color="k", lw=0.8, ls="--")
+        what = "converges to the γ1 equilibrium" if g1 < a / 2 else "stuck at s = c"
+        plot.time_series(res, ax=ax, problem=p, legend=None,
+                         title=f"γ1 = {g1:g} {'<' if g1 < a / 2 else '>'} a/2 = {a / 2:g}: {what}")
+        ax.axvline(tau, color="k", lw=0.8, ls="--", label="load jump, t = τ")
         target = p.facts.get("equilibrium_after")
         if target is None:
             target = p.facts.get("sliding_equilibrium")
         if target is not None:
             for i, v in enumerate(np.asarray(target, dtype=float).ravel()):
-                ax.axhline(v, color=f"C{i}", lw=0.8, ls="--")
-    fig.suptitle("drill with locking friction: load jump γ0 → γ1 at t = τ (vertical line); dashed: the analytic "
-                 "γ1 equilibrium; s = c: the drill is stuck", fontsize="medium")
-    fig.tight_layout()
+                ax.axhline(v, color=f"C{i}", lw=0.8, ls=":", label="analytic equilibrium" if i == 0 else None)
+        plot._legend(ax, "below", ncol=3)
+    fig.suptitle("drill with locking friction: load jump γ0 → γ1 at t = τ; shaded: the drill is stuck (s = c, "
+                 "it does not turn)", fontsize="medium")
     return fig
 
 
@@ -255,7 +344,7 @@ def chua_hidden_attractor(quick: bool = False):
     p = get_problem("chua")
     span = (0.0, 10.0 if quick else 25.0)
     runs = {}
-    settings = RUN_SETTINGS["chua"]
+    settings = {"h": 1e-3, "theta": 0.5, **run_settings(p)}
     runs[f"time-stepping θ = {settings['theta']:g}, h = {settings['h']:g}"] = simulate(p.system, p.x0, span, **settings)
     t_eval = np.linspace(*span, 1500 if quick else 5000)
     ref = _event_or_none(p, span, t_eval=t_eval)
@@ -265,14 +354,13 @@ def chua_hidden_attractor(quick: bool = False):
         runs[f"AP ε = {eps:g}"] = simulate(p.system, p.x0, span, method="regularized", eps=eps, rtol=1e-6, atol=1e-8,
                                           t_eval=t_eval)
     plt = plot._pyplot()
-    fig = plt.figure(figsize=(11.0, 4.6))
-    plot.concepts(runs, phase=True, ax=fig.add_subplot(1, 2, 1, projection="3d"),
-                  title="hidden attractor", labels=["x1", "x2", "x3"])
-    ax = fig.add_subplot(1, 2, 2)
-    last = {k: v for k, v in runs.items()}
-    plot.concepts(last, components=0, ax=ax, title="x1(t), last fifth of the run")
+    fig = plt.figure(figsize=(12.5, 4.8), layout="constrained")
+    grid = fig.add_gridspec(1, 2, width_ratios=[1.0, 1.25])
+    plot.concepts(runs, phase=True, ax=fig.add_subplot(grid[0, 0], projection="3d"), problem=p, legend=None,
+                  title="hidden attractor, the whole run")
+    ax = fig.add_subplot(grid[0, 1])
+    plot.concepts(runs, components=0, ax=ax, problem=p, title="x1(t), last fifth of the run")
     ax.set_xlim(span[1] - (span[1] - span[0]) / 5, span[1])
-    fig.tight_layout()
     return fig
 
 
@@ -293,11 +381,11 @@ def stiction_concepts(quick: bool = False):
                                 t_eval=np.linspace(*span, 2000)),
     }
     plt = plot._pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(11.0, 3.8))
-    plot.concepts(runs, components=0, ax=axes[0], title="x1(t)")
-    plot.multiplier(runs["GLY (time-stepping, Stiction law)"], p.system, ax=axes[1],
-                    title="GLY multiplier and its sets")
-    fig.tight_layout()
+    fig, axes = plt.subplots(1, 2, figsize=(12.0, 4.4), layout="constrained")
+    plot.concepts(runs, components=0, ax=axes[0], problem=p, title="x1(t): GLY stays stuck, the others slip",
+                  legend="below")
+    plot.multiplier(runs["GLY (time-stepping, Stiction law)"], p, ax=axes[1], legend="below",
+                    title="GLY multiplier inside its static set (stuck)")
     return fig
 
 
@@ -370,16 +458,17 @@ PAPER_FIGURES: dict[str, tuple[str, Callable]] = {
 def run_problem(name: str, *, quick: bool = False, **params):
     """Simulate registered problem ``name`` with the default method and backend.
 
-    Time-stepping with ``backend="auto"`` and ``h = span / steps`` (:data:`STEPS`,
-    ten times fewer when ``quick``) unless :data:`RUN_SETTINGS` says otherwise;
-    at most about 20 000 states are kept. Returns ``(problem, result)``.
+    Time-stepping with ``backend="auto"`` and the problem's settings
+    (:func:`run_settings`), else ``h = span / steps`` (:data:`STEPS`); the step is
+    ten times larger when ``quick``; at most about 20 000 states are kept.
+    Returns ``(problem, result)``.
     """
     from .methods import simulate
     from .registry import get_problem
 
     p = get_problem(name, **params)
     span = _span(p, False)
-    settings = dict(RUN_SETTINGS.get(name, {}))
+    settings = run_settings(p)
     steps = STEPS["linear" if getattr(p.system, "is_linear", False) else "nonlinear"]
     settings.setdefault("h", _h(span, False, steps))
     if quick:
@@ -393,7 +482,7 @@ def problem_figure(name: str, quick: bool = False):
     from . import plot
 
     p, res = run_problem(name, quick=quick)
-    return plot.overview(res, p, title=f"{name}: {p.description}")
+    return plot.overview(res, p)
 
 
 def figure_names() -> list[str]:
@@ -485,7 +574,7 @@ def demo(out, *, quick: bool = False, progress: Callable[[str], None] | None = N
         log(f"== {name}: {p.description}")
         log(res.summary())
         written.append(write_result(res, os.path.join(out, f"{name}.npz")))
-        fig = plot.overview(res, p, title=f"{name} ({res.backend})")
+        fig = plot.overview(res, p)
         written.append(plot.save(fig, os.path.join(out, f"{name}.png")))
         for fig_name in DEMO_FIGURES[name]:
             say(f"figure {fig_name}")
@@ -500,7 +589,7 @@ def demo(out, *, quick: bool = False, progress: Callable[[str], None] | None = N
         step = h if h is not None else (span[1] - span[0]) / 10_000
         if quick:
             step = max(step, (span[1] - span[0]) / 500)
-        cmp = compare_backends(name, h=step, t_end=span[1], theta=RUN_SETTINGS.get(name, {}).get("theta", 1.0),
+        cmp = compare_backends(name, h=step, t_end=span[1], theta=run_settings(p).get("theta", 1.0),
                                progress=lambda i, n, b, name=name: say(
                                    f"comparing backends on {name}: [{i + 1}/{n}] {b}"))
         log(cmp.table())
@@ -520,5 +609,5 @@ def demo(out, *, quick: bool = False, progress: Callable[[str], None] | None = N
     return written
 
 
-__all__ = ["DEMO_PROBLEMS", "PAPER_FIGURES", "demo", "draw", "figure_names", "ordinary_rhs", "paper_figures",
-           "problem_figure", "rk4", "run_problem"]
+__all__ = ["DEMO_PROBLEMS", "PAPER_FIGURES", "chatter_window", "demo", "draw", "figure_names", "ordinary_rhs",
+           "paper_figures", "problem_figure", "rk4", "run_problem", "run_settings", "watt_ode45_data"]

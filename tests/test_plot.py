@@ -148,20 +148,50 @@ def test_concepts_one_line_per_result(watt):
 
 
 def _comparison():
-    runs = (BackendRun("auto", "success", picked="closed_form (compiled)", steps=100, time_per_step=1e-6,
-                       max_residual=1e-16),
-            BackendRun("pgs", "step_failed", steps=10, time_per_step=5e-5, max_residual=1e-3),
-            BackendRun("daqp", "not installed"))
+    runs = (BackendRun("auto", "success", picked="closed_form", steps=100, time_per_step=4e-5, max_residual=1e-16,
+                       loop="numpy", solve_time_per_step=2e-6),
+            BackendRun("pgs", "step_failed", steps=10, time_per_step=9e-5, max_residual=1e-3, loop="numpy",
+                       solve_time_per_step=5e-5),
+            BackendRun("daqp", "not installed"),
+            BackendRun("compiled loop", "success", picked="closed_form (compiled)", steps=100, time_per_step=1e-6,
+                       max_residual=1e-16, loop="compiled"))
     return Comparison("watt", 0.01, (0.0, 1.0), 1.0, 100, runs, best="auto")
 
 
-def test_backend_comparison_bars_only_for_timed_runs():
+def test_backend_comparison_compares_solve_times_and_shows_the_compiled_loop_apart():
     fig = plot.backend_comparison(_comparison())
-    ax = fig.axes[0]
-    widths = [b.get_width() for b in ax.patches]
-    assert widths == pytest.approx([1.0, 50.0])
-    assert [t.get_text() for t in ax.get_yticklabels()] == ["auto", "pgs"]
-    assert ax.patches[1].get_hatch() == "//"
+    numpy_ax, compiled_ax = fig.axes
+    assert [b.get_width() for b in numpy_ax.patches] == pytest.approx([2.0, 50.0])  # solve times, not whole steps
+    assert [t.get_text() for t in numpy_ax.get_yticklabels()] == ["auto (closed_form)", "pgs"]
+    assert numpy_ax.patches[1].get_hatch() == "//"
+    assert "solve time per step" in numpy_ax.get_title(loc="left")
+    assert [b.get_width() for b in compiled_ax.patches] == pytest.approx([1.0])
+    assert [t.get_text() for t in compiled_ax.get_yticklabels()] == ["compiled loop (closed_form)"]
+    assert "compiled loop" in compiled_ax.get_title(loc="left") and "whole step" in compiled_ax.get_title(loc="left")
+    texts = [t.get_text() for t in numpy_ax.texts]
+    assert "whole step 40 µs" in texts[0]
+
+
+def test_backend_comparison_of_whole_steps_when_no_solve_time_was_measured():
+    runs = (BackendRun("lemke", "success", steps=10, time_per_step=3e-5, max_residual=0.0),)
+    fig = plot.backend_comparison(Comparison("watt", 0.1, (0.0, 1.0), 1.0, 10, runs))
+    assert len(fig.axes) == 1 and "whole step" in fig.axes[0].get_title(loc="left")
+    with pytest.raises(ns.ProblemError, match="no timed run"):
+        plot.backend_comparison(Comparison("watt", 0.1, (0.0, 1.0), 1.0, 0, (BackendRun("daqp", "not installed"),)))
+
+
+def test_compare_backends_times_the_solves_in_one_loop_and_the_compiled_loop_apart():
+    from nonsmooth.compare import compare_backends
+
+    cmp = compare_backends("watt", h=0.01, t_end=1.0, backends=["auto", "lemke"], reference=False)
+    auto, lemke, compiled = cmp.runs
+    assert auto.loop == lemke.loop == "numpy" and compiled.loop == "compiled"
+    assert compiled.backend == "compiled loop" and compiled.picked == "closed_form (compiled)"
+    for r in (auto, lemke):
+        assert r.ok and 0 < r.solve_time_per_step < r.time_per_step
+    assert np.isnan(compiled.solve_time_per_step)
+    no_compiled = compare_backends("watt", h=0.01, t_end=0.5, backends=["lemke"], reference=False, compiled=False)
+    assert [r.loop for r in no_compiled.runs] == ["numpy"]
 
 
 def test_region_map_colours_each_outcome():
@@ -177,9 +207,92 @@ def test_region_map_colours_each_outcome():
         plot.region_map(outcomes.T, x, y)
 
 
+def _inside(inner, outer, tol=1.0):
+    return (inner.x0 >= outer.x0 - tol and inner.x1 <= outer.x1 + tol and inner.y0 >= outer.y0 - tol
+            and inner.y1 <= outer.y1 + tol)
+
+
+def _overlaps(a, b):
+    return a.x0 < b.x1 and b.x0 < a.x1 and a.y0 < b.y1 and b.y0 < a.y1
+
+
 def test_overview_and_save(watt, tmp_path):
     p, res = watt
-    fig = plot.overview(res, p, title="watt")
+    fig = plot.overview(res, p)
     assert len(fig.axes) == 3 and fig.axes[2].name == "3d"
+    assert fig._suptitle.get_text().startswith(f"watt: {p.description}\n")  # the problem's name and description
+    states, lam, phase = fig.axes
+    assert [line.get_label() for line in states.lines] == ["y1", "y2", "y3"]  # the paper's names
+    assert states.get_ylabel() == "state" and lam.get_xlabel() == "t" and lam.get_ylabel() == "λ"
+    assert (phase.get_xlabel(), phase.get_ylabel(), phase.get_zlabel()) == ("y1", "y2", "y3")
+    assert min(phase.xaxis.labelpad, phase.yaxis.labelpad, phase.zaxis.labelpad) >= 8  # clear of the ticks
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    for ax in (states, lam):  # legends outside the data
+        legend = ax.get_legend()
+        assert legend is not None and not _overlaps(legend.get_window_extent(renderer), ax.get_window_extent(renderer))
+    assert [t.get_text() for t in states.get_legend().get_texts()][0] == "sliding"
     path = plot.save(fig, tmp_path / "sub" / "watt.png")
     assert open(path, "rb").read(8) == b"\x89PNG\r\n\x1a\n"
+
+
+def test_overview_of_a_long_oscillating_run_shows_a_window():
+    p = ns.get_problem("chua", t_span=(0.0, 40.0))
+    res = ns.simulate(p.system, p.x0, p.t_span, h=1e-3, theta=0.5)
+    window = plot.switching_window(res)
+    assert window is not None and 0.0 < window[0] < window[1] == 40.0
+    fig = plot.overview(res, p)
+    states, lam, phase = fig.axes
+    assert states.get_xlim() == pytest.approx(window) and lam.get_xlim() == pytest.approx(window)
+    assert "the last 16 switches" in states.get_title(loc="left") and "whole run" in phase.get_title()
+    assert [line.get_label() for line in states.lines] == ["x1", "x2", "x3"]
+    assert plot.switching_window(ns.simulate(ns.get_problem("watt"), h=1e-2)) is None  # a few switches: all of it
+
+
+def test_state_names_and_phase_names_per_problem():
+    assert plot.state_names("drill", 3) == ["s", "y", "x"] and plot.state_names("watt", 3) == ["y1", "y2", "y3"]
+    assert plot.state_names("chua", 3) == ["x1", "x2", "x3"]
+    assert plot.state_names("drill", 4) == ["x1", "x2", "x3", "x4"]  # names of another length are not used
+    assert plot.state_names(ns.get_problem("two_masses"), 4) == ["x1", "x2", "v1", "v2"]
+    assert set(plot.STATE_NAMES) == set(ns.list_problems())  # every registered problem is named
+    assert plot.phase_name("drill") == plot.phase_name("stiction") == plot.phase_name("two_masses") == "stuck"
+    assert plot.phase_name("watt") == plot.phase_name("chua") == plot.phase_name(None) == "sliding"
+
+
+def test_a_stuck_drill_is_shaded_stuck():
+    p = ns.get_problem("drill", gamma1=1.2, t_span=(0.0, 8.0))
+    res = ns.simulate(p.system, p.x0, p.t_span, h=1e-2)
+    assert res.mode[-1, 0] == 0  # stuck at s = c
+    fig = plot.time_series(res, problem=p)
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert labels == ["stuck", "s", "y", "x"]
+    fig = plot.multiplier(res, p)
+    assert "stuck" in [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    fig = plot.time_series(res, problem=p, phase_label="at rest")
+    assert fig.axes[0].get_legend().get_texts()[0].get_text() == "at rest"
+
+
+def test_watt_ode45_zooms_where_the_inclusion_slides_and_the_ode_chatters():
+    from nonsmooth import figures
+
+    t, x, exact, (a, b) = figures.watt_ode45_data(quick=True)
+    intervals = plot.sliding_intervals(exact.t, exact.mode[:, 0])
+    assert any(lo < a < b < hi for lo, hi in intervals)  # inside one sliding interval of the exact solution
+    keep = (exact.t >= a) & (exact.t <= b)
+    assert np.abs(exact.x[keep, 0]).max() < 1e-15  # the inclusion: y1 = 0 there (to rounding)
+    y = x[(t >= a) & (t <= b), 0]
+    assert 0 < np.abs(y).max() < 5 * figures.ODE_STEP  # the ODE stays near 0 ...
+    assert figures._turns(y) >= 10  # ... and chatters (changes direction again and again), it does not rise
+    fig = figures.watt_ode45(quick=True)
+    assert fig.axes[1].get_xlim() == pytest.approx((a, b)) and "chatters" in fig.axes[1].get_title()
+
+
+def test_chatter_window_avoids_the_first_crossing_and_short_intervals():
+    from nonsmooth import figures
+
+    t = np.arange(0.0, 20.0, 0.01)
+    y = np.where(t > 8, 1e-3 * (-1.0) ** np.arange(t.size), 0.1 * t)
+    a, b = figures.chatter_window([(0.2, 0.2), (3.0, 3.05), (8.0, 20.0)], t, y, 0.01)
+    assert 8.0 < a < b < 20.0 and b - a == pytest.approx(0.4)
+    with pytest.raises(ns.ProblemError, match="no sliding interval"):
+        figures.chatter_window([(0.2, 0.2)], t, y, 0.01)
