@@ -14,17 +14,26 @@
 Errors are reported as one line on stderr (``nonsmooth: error: ...``) with exit
 status 1 (2 for command-line usage errors); ``--debug`` shows the traceback.
 A progress line is drawn on stderr during long runs when stderr is a terminal.
+
+Everything a command needs is checked before it starts working: matplotlib for
+``--plot`` (with the install hint), every output path (its suffix, its directory
+writable or creatable, and an existing file refused unless ``--force``), the
+types of ``--param`` values against the problem's defaults.
 """
 
 from __future__ import annotations
 
 import argparse
 import ast
+import functools
+import inspect
 import os
+import re
 import sys
+import textwrap
 import threading
 import time
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -36,8 +45,13 @@ PROG = "nonsmooth"
 
 #: Default tolerances of the command line for the methods whose library API requires them.
 CLI_DEFAULTS = {"rtol": 1e-8, "atol": 1e-10, "eps": 1e-3}
-#: Default number of time steps over the problem's span when ``--h`` is not given.
+#: Default number of time steps over the problem's span when ``--h`` is not given and the
+#: problem recommends no step of its own (``Problem.settings``).
 DEFAULT_STEPS = 10_000
+#: How to install the plotting extra.
+PLOT_INSTALL = "pip install 'nonsmooth[plot]'"
+#: Suffixes of the files ``--out`` writes, per command.
+OUT_SUFFIXES = {"simulate": (".npz", ".csv"), "compare": (".md", ".csv"), "sweep": (".csv",)}
 
 
 # --------------------------------------------------------------------------- progress
@@ -104,11 +118,20 @@ class Progress:
 # --------------------------------------------------------------------------- helpers
 
 
-def parse_params(items: Sequence[str] | None) -> dict[str, Any]:
+def parse_params(items: Sequence[str] | None, defaults: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """``["A=2", "x0=[0, 1, 0]"]`` -> ``{"A": 2, "x0": [0, 1, 0]}`` (Python literals, else strings).
+
+    With ``defaults`` (a problem's parameters and their defaults,
+    :func:`~nonsmooth.registry.problem_parameters`), each value must have its
+    default's type: a number for a float (an int is taken as a float; ``True`` is
+    not a number), an integer for an int, ``True``/``False`` for a bool, a sequence of
+    numbers for a sequence; a parameter whose default is ``None`` takes any literal.
+    Names the defaults do not know are left for the problem to refuse.
 
     >>> parse_params(["A=2.5", "x0=(0, 1, 0)", "kind=fast"])
     {'A': 2.5, 'x0': (0, 1, 0), 'kind': 'fast'}
+    >>> parse_params(["A=2"], {"A": 1.5})
+    {'A': 2.0}
     """
     out: dict[str, Any] = {}
     for item in items or ():
@@ -116,11 +139,49 @@ def parse_params(items: Sequence[str] | None) -> dict[str, Any]:
         key = key.strip()
         if not sep or not key.isidentifier():
             raise ProblemError(f"--param expects NAME=VALUE (e.g. --param A=2.0), got {item!r}")
+        raw = value.strip()
         try:
-            out[key] = ast.literal_eval(value.strip())
+            out[key] = ast.literal_eval(raw)
         except (ValueError, SyntaxError):
-            out[key] = value.strip()
+            out[key] = raw
+        if defaults is not None and key in defaults:
+            out[key] = _typed(key, out[key], raw, defaults[key])
     return out
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+
+
+def _typed(key: str, value: Any, raw: str, default: Any) -> Any:
+    """``value`` checked against the type of the parameter's ``default`` (see :func:`parse_params`)."""
+    if default is None:
+        return value
+    given = f"-p {key}={raw}"
+    if isinstance(default, (bool, np.bool_)):
+        if isinstance(value, bool):
+            return value
+        raise ProblemError(f"{given}: {key} is True or False (default {default}), got {raw!r}")
+    if isinstance(default, (int, np.integer)):
+        if _is_number(value) and float(value).is_integer():
+            return int(value)
+        raise ProblemError(f"{given}: {key} is an integer (default {default}), got {raw!r}")
+    if isinstance(default, (float, np.floating)):
+        if isinstance(value, str):
+            try:
+                value = float(value)  # inf, nan
+            except ValueError:
+                pass
+        if _is_number(value):
+            return float(value)
+        raise ProblemError(f"{given}: {key} is a number (default {default:g}), got {raw!r}")
+    if isinstance(default, str):
+        return raw if not isinstance(value, str) else value
+    if isinstance(default, (tuple, list, np.ndarray)):
+        if isinstance(value, (tuple, list)) and all(_is_number(v) for v in value):
+            return value
+        raise ProblemError(f"{given}: {key} is a sequence of numbers (default {_format_value(default)}), got {raw!r}")
+    return value
 
 
 def _format_value(v: Any) -> str:
@@ -133,6 +194,139 @@ def _format_value(v: Any) -> str:
     if v is None:
         return "(problem default)"
     return repr(v)
+
+
+def _first_line(doc: str | None) -> str:
+    """The first line of a docstring, without reStructuredText markup (``x``, :func:`f`)."""
+    text = (doc or "").strip().splitlines()
+    line = text[0].strip() if text else ""
+    line = re.sub(r":\w+:`~?([^`]*)`", r"\1", line)
+    return line.replace("``", "")
+
+
+def _unwrapped(fn):
+    """The Python function behind ``fn``: through functools.partial and numba dispatchers (``py_func``)."""
+    for _ in range(8):
+        if isinstance(fn, functools.partial):
+            fn = fn.func
+        elif getattr(fn, "py_func", None) is not None:
+            fn = fn.py_func
+        else:
+            break
+    return fn
+
+
+def describe_callable(fn, name: str | None = None) -> str:
+    """``name(signature)  first line of its docstring``: a function as a reader wants to see it.
+
+    Partials show their remaining parameters, numba functions their Python function's
+    signature and docstring, lambdas ``(lambda)``; never ``<function ... at 0x...>``.
+
+    >>> def energy(x, k=1.0):
+    ...     '''Energy ``k x²/2`` of the spring.'''
+    >>> describe_callable(energy)
+    'energy(x, k=1.0)  Energy k x²/2 of the spring.'
+    >>> describe_callable(functools.partial(energy, k=2.0), "e")
+    'e(x)  Energy k x²/2 of the spring.'
+    """
+    base = _unwrapped(fn)
+    own = getattr(base, "__name__", None) or type(base).__name__
+    label = name or ("(lambda)" if own == "<lambda>" else own)
+    try:
+        sig = inspect.signature(fn if isinstance(fn, functools.partial) else base)
+        bound = set(fn.keywords) if isinstance(fn, functools.partial) else set()
+        params = [q.replace(annotation=q.empty) for q in sig.parameters.values() if q.name not in bound]
+        sig = str(sig.replace(parameters=params, return_annotation=sig.empty))
+    except (TypeError, ValueError):
+        sig = "(...)"
+    doc = _first_line(getattr(base, "__doc__", None)) if base is not fn or callable(fn) else ""
+    if isinstance(base, type) or doc.startswith(("partial(", own + "(")):
+        doc = ""  # a class's or a builtin's generic docstring says nothing about this value
+    return f"{label}{sig}  {doc}".rstrip()
+
+
+def _format_fact(v: Any) -> str:
+    """A fact's value on one line where it fits: numbers with ``g``, arrays rounded, text without quotes."""
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, bool) or v is None:
+        return str(v)
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    if isinstance(v, str):
+        return v
+    if isinstance(v, np.ndarray) and v.dtype.kind in "biuf":
+        return _format_array(v)
+    if isinstance(v, (tuple, list)):
+        inner = ", ".join(_format_fact(e) for e in v)
+        return f"({inner})" if isinstance(v, tuple) else f"[{inner}]"
+    return repr(v)
+
+
+def _format_array(v: np.ndarray) -> str:
+    v = np.asarray(v, dtype=float) if v.dtype.kind != "b" else v
+    if v.ndim <= 1:
+        return "[" + ", ".join(_format_fact(float(e)) if v.dtype.kind != "b" else str(bool(e)) for e in v.ravel()) + "]"
+    return "[" + ", ".join(_format_array(row) for row in v) + "]"
+
+
+def _fact_lines(key: str, v: Any) -> list[str]:
+    """The lines ``show`` prints for one fact (a dict gets one line per entry)."""
+    if callable(v):
+        text = describe_callable(v, key)
+        head, sep, doc = text.partition(")  ")
+        return [text] if len(text) <= 100 or not sep else [head + ")", "    " + doc]
+    if isinstance(v, dict):
+        return [f"{key}:"] + [f"    {k}: {_format_fact(e)}" for k, e in v.items()]
+    if isinstance(v, np.ndarray) and v.ndim == 2:
+        return [f"{key} =", *(f"    {_format_array(row)}" for row in v)]
+    return [f"{key} = {_format_fact(v)}"]
+
+
+def _bound_text(bound) -> str:
+    if callable(bound):
+        base = _unwrapped(bound)
+        name = getattr(base, "__name__", "") or "(function)"
+        return "(lambda)" if name == "<lambda>" else name
+    return _format_fact(bound)
+
+
+def describe_law(law, args=None, t: float = 0.0, m: int | None = None) -> list[str]:
+    """Lines describing a law: its kind and bounds, callables by name and docstring, values at ``t`` if they vary.
+
+    >>> from nonsmooth.laws import Relay, Sign
+    >>> describe_law(Sign())
+    ['Relay(lb = -1, ub = 1): Sign']
+    """
+    from .laws import Complementarity, Relay, Stack, Stiction
+
+    if isinstance(law, Stack):
+        lines = [f"Stack of {len(law.laws)} laws, one per component:"]
+        for i, part in enumerate(law.laws):
+            sub = describe_law(part, args, t)
+            lines += [f"  [{i + 1}] {sub[0]}", *("      " + s for s in sub[1:])]
+        return lines
+    if isinstance(law, Relay):
+        head = f"Relay(lb = {_bound_text(law.lb)}, ub = {_bound_text(law.ub)})"
+        if not law.is_time_dependent and np.all(np.asarray(law.lb) == -1.0) and np.all(np.asarray(law.ub) == 1.0):
+            head += ": Sign"
+        lines = [head]
+        for name, bound in (("lb", law.lb), ("ub", law.ub)):
+            if callable(bound):
+                lines.append(f"  {name}: {describe_callable(bound)}")
+        if law.is_time_dependent:
+            try:
+                arr = law.arrays(m or law.size or 1, t, args)
+                lb, ub = (_format_fact(float(b[0]) if b.size == 1 else b) for b in (arr.lb, arr.ub))
+                lines.append(f"  at t = {t:g}: lb = {lb}, ub = {ub}")
+            except Exception as exc:  # a bound that cannot be evaluated here: say so, keep showing
+                lines.append(f"  (bounds at t = {t:g} cannot be evaluated: {exc})")
+        return lines
+    if isinstance(law, Stiction):
+        return [f"Stiction(dynamic = {_format_fact(law.dynamic)}, static = {_format_fact(law.static)})"]
+    if isinstance(law, Complementarity):
+        return ["Complementarity(): 0 ≤ y ⊥ λ ≥ 0"]
+    return [repr(law)]
 
 
 def _table(rows: list[list[str]], header: list[str]) -> str:
@@ -152,6 +346,71 @@ def _use_agg() -> None:
 
     if matplotlib.get_backend().lower() not in ("agg", "pdf", "svg", "ps", "cairo"):
         matplotlib.use("Agg")
+
+
+def require_matplotlib(what: str) -> None:
+    """Raise, with the install hint, unless matplotlib can be imported (``what`` needs it)."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        raise ProblemError(f"{what} needs matplotlib, which is not installed; "
+                           f"install it with: {PLOT_INSTALL}") from None
+
+
+def plot_suffixes() -> tuple[str, ...]:
+    """The file suffixes matplotlib can write (``.png``, ``.pdf``, ``.svg``, ...)."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    return tuple(sorted("." + k for k in FigureCanvasBase.get_supported_filetypes()))
+
+
+def check_directory(flag: str, directory: str) -> None:
+    """Raise unless ``directory`` is a writable directory or can be created (its nearest existing ancestor is one)."""
+    directory = os.path.abspath(directory or ".")
+    existing = directory
+    while not os.path.exists(existing):
+        parent = os.path.dirname(existing)
+        if parent == existing:
+            break
+        existing = parent
+    if not os.path.isdir(existing):
+        raise ProblemError(f"{flag}: cannot create the directory {directory}: {existing} is a file, not a directory")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        what = "write into" if existing == directory else "create the directory"
+        raise ProblemError(f"{flag}: cannot {what} {directory}: {existing} is not writable")
+
+
+def check_output(flag: str, path: str, *, force: bool, suffixes: Sequence[str] = ()) -> str:
+    """Check an output file before any work: its suffix, its directory, and no existing file unless ``force``.
+
+    Returns the path. Raises ProblemError naming the flag and what to do.
+    """
+    path = os.fspath(path)
+    if suffixes and not path.lower().endswith(tuple(suffixes)):
+        if len(suffixes) > 4:  # matplotlib's many formats
+            raise ProblemError(f"{flag} must end in a suffix matplotlib writes ({', '.join(suffixes)}), got {path!r}")
+        raise ProblemError(f"{flag} must end in {' or '.join(suffixes)}, got {path!r}")
+    if os.path.isdir(path):
+        raise ProblemError(f"{flag} {path!r} is a directory; give a file name")
+    if os.path.exists(path):
+        if not force:
+            raise ProblemError(f"{flag} {path!r} exists; pass --force to overwrite it")
+        if not os.access(path, os.W_OK):
+            raise ProblemError(f"{flag}: cannot overwrite {path!r}: it is not writable")
+    check_directory(flag, os.path.dirname(os.path.abspath(path)))
+    return path
+
+
+def _check_outputs(args, command: str) -> None:
+    """The checks of ``--out`` and ``--plot`` of ``command``, before it does anything."""
+    out, plot_path, force = getattr(args, "out", None), getattr(args, "plot", None), getattr(args, "force", False)
+    if plot_path:
+        require_matplotlib("--plot")
+        check_output("--plot", plot_path, force=force, suffixes=plot_suffixes())
+    if out:
+        check_output("--out", out, force=force, suffixes=OUT_SUFFIXES[command])
+    if out and plot_path and os.path.abspath(out) == os.path.abspath(plot_path):
+        raise ProblemError("--out and --plot name the same file")
 
 
 # --------------------------------------------------------------------------- commands
@@ -188,26 +447,75 @@ def cmd_show(args) -> int:
     rows = [[k, _format_value(v), _format_value(p.params.get(k)) if k in p.params else ""] for k, v in defaults.items()]
     print(_table(rows, ["name", "default", "value used"]))
     print()
-    print(f"x0      {_format_value(p.x0)}  (n = {n})")
-    print(f"t_span  {_format_value(tuple(p.t_span))}")
-    print(f"system  {type(p.system).__name__}, law {p.system.law!r}" if hasattr(p.system, "law")
-          else f"system  {type(p.system).__name__}")
+    t0 = float(p.t_span[0])
+    print(f"x0        {_format_fact(p.x0)}  (n = {n})")
+    print(f"t_span    {_format_value(tuple(p.t_span))}")
+    settings = getattr(p, "settings", None)
+    if settings:
+        print("settings  " + ", ".join(f"{k} = {_format_fact(v)}" for k, v in settings.items())
+              + "  (used by simulate when not given)")
+    try:
+        dims = p.system.dimensions(p.x0)
+        shape = f" (n = {dims[0]}, m = {dims[1]})"
+    except Exception:  # a system without dimensions(): its name suffices
+        shape = ""
+    print(f"system    {type(p.system).__name__}{shape}")
+    law = getattr(p.system, "law", None)
+    if law is not None:
+        m = dims[1] if shape else None
+        lines = describe_law(law, getattr(p.system, "args", None), t0, m)
+        print(f"law       {lines[0]}")
+        for line in lines[1:]:
+            print("          " + line)
+    expect = getattr(p, "expect", None)
+    if callable(expect):
+        doc = _first_line(getattr(_unwrapped(expect), "__doc__", None))
+        if doc:
+            print(f"checks    {doc}")
     if p.facts:
         print()
         print("facts:")
         for k, v in p.facts.items():
-            if callable(v):
-                doc = (getattr(v, "__doc__", "") or "").strip().splitlines()
-                print(f"    {k}(...)  {doc[0] if doc else ''}".rstrip())
-            else:
-                print(f"    {k} = {_format_value(v)}")
+            for line in _fact_lines(k, v):
+                print("    " + line)
     print()
-    print(f"reference: {p.reference}")
+    print(textwrap.fill(f"reference: {p.reference}", 100, subsequent_indent="    ", break_on_hyphens=False,
+                        break_long_words=False))
     return 0
 
 
-def _method_options(args, t_span) -> dict[str, Any]:
-    """Options of ``simulate`` from the command line; an option that does not apply is an error."""
+def _step_defaults(args, p, t_span) -> tuple[dict[str, Any], str]:
+    """``h`` and ``theta`` for time-stepping: given > the problem's ``settings`` > span / DEFAULT_STEPS and 1.
+
+    Returns the values and a note saying where the defaults came from ("" when all were given).
+    """
+    settings = dict(getattr(p, "settings", None) or {})
+    out, from_problem, notes = {}, [], []
+    if getattr(args, "h", None) is not None:
+        out["h"] = args.h
+    elif "h" in settings:
+        out["h"] = float(settings["h"])
+        from_problem.append("h")
+    else:
+        out["h"] = (t_span[1] - t_span[0]) / DEFAULT_STEPS
+        notes.append(f"h = span / {DEFAULT_STEPS}")
+    if getattr(args, "theta", None) is not None:
+        out["theta"] = args.theta
+    elif "theta" in settings:
+        out["theta"] = float(settings["theta"])
+        from_problem.append("theta")
+    else:
+        out["theta"] = 1.0
+    if from_problem:
+        notes.insert(0, f"{', '.join(from_problem)} from the problem's settings")
+    return out, "; ".join(notes)
+
+
+def _method_options(args, t_span, p=None) -> tuple[dict[str, Any], str]:
+    """Options of ``simulate`` from the command line and a note on the defaults used.
+
+    An option that does not apply to the method is an error.
+    """
     given = {k: getattr(args, k) for k in ("h", "theta", "backend", "rtol", "atol", "eps")
              if getattr(args, k) is not None}
     applies = {"timestepping": {"h", "theta", "backend"}, "event": {"rtol", "atol"},
@@ -218,20 +526,23 @@ def _method_options(args, t_span) -> dict[str, Any]:
         raise ProblemError(f"{flags} do(es) not apply to --method {args.method} (it takes "
                            f"{', '.join('--' + a for a in sorted(applies))})")
     opts: dict[str, Any] = {}
+    note = ""
     if args.method == "timestepping":
-        opts["h"] = given.get("h", (t_span[1] - t_span[0]) / DEFAULT_STEPS)
-        opts["theta"] = given.get("theta", 1.0)
+        opts, note = _step_defaults(args, p, t_span)
         opts["backend"] = given.get("backend", "auto")
     else:
         for k in sorted(applies):
             opts[k] = given.get(k, CLI_DEFAULTS[k])
-    return opts
+        missing = sorted(applies - set(given))
+        if missing:
+            note = ", ".join(f"{k} = {CLI_DEFAULTS[k]:g}" for k in missing) + " (the command line's defaults)"
+    return opts, note
 
 
 def _problem_and_span(args):
-    from .registry import get_problem
+    from .registry import get_problem, problem_parameters
 
-    params = parse_params(args.param)
+    params = parse_params(args.param, problem_parameters(args.name))
     p = get_problem(args.name, **params)
     t0, t1 = (float(v) for v in p.t_span)
     if args.t_end is not None:
@@ -244,15 +555,16 @@ def _problem_and_span(args):
 def cmd_simulate(args) -> int:
     from .methods import simulate
 
+    _check_outputs(args, "simulate")  # before the run, not after it
     p, t_span = _problem_and_span(args)
-    opts = _method_options(args, t_span)
-    if args.out and not args.out.endswith((".npz", ".csv")):  # checked before the run, not after it
-        raise ProblemError(f"--out must end in .npz or .csv, got {args.out!r}")
+    opts, note = _method_options(args, t_span, p)
     print(f"{p.name}: {p.description}")
     print("options     " + ", ".join(f"{k} = {_format_value(v)}" for k, v in opts.items())
           + f", t_span = {_format_value(t_span)}")
+    if note:
+        print(f"defaults    {note}")
     with Progress(f"simulating {p.name} ({args.method})"):
-        res = simulate(p.system, p.x0, t_span, method=args.method, **opts)
+        res = simulate(p, None, t_span, method=args.method, **opts)
     print(res.summary())
     if args.out:
         print(f"wrote       {write_result(res, args.out)}")
@@ -260,8 +572,7 @@ def cmd_simulate(args) -> int:
         _use_agg()
         from . import plot
 
-        fig = plot.overview(res, p, title=f"{p.name} ({res.method}, {res.backend})")
-        print(f"wrote       {plot.save(fig, args.plot)}")
+        print(f"wrote       {plot.save(plot.overview(res, p), args.plot)}")
     return 0 if res.success else 1
 
 
@@ -295,10 +606,14 @@ def run_compare(name: str, *, h: float, t_end: float | None = None, params: dict
 
 
 def cmd_compare(args) -> int:
+    from .registry import problem_parameters
+
+    _check_outputs(args, "compare")
     p, t_span = _problem_and_span(args)
-    h = args.h if args.h is not None else (t_span[1] - t_span[0]) / DEFAULT_STEPS
-    cmp = run_compare(args.name, h=h, t_end=t_span[1], params=parse_params(args.param),
-                      backends=args.backends.split(",") if args.backends else None, theta=args.theta,
+    step, _ = _step_defaults(args, p, t_span)
+    cmp = run_compare(args.name, h=step["h"], t_end=t_span[1],
+                      params=parse_params(args.param, problem_parameters(args.name)),
+                      backends=args.backends.split(",") if args.backends else None, theta=step["theta"],
                       reference=not args.no_reference)
     print(cmp.table())
     if args.out:
@@ -317,6 +632,8 @@ def cmd_compare(args) -> int:
 
 
 def cmd_figures(args) -> int:
+    require_matplotlib("nonsmooth figures")
+    check_directory("figures OUTDIR", args.outdir)
     _use_agg()
     from . import figures
 
@@ -330,6 +647,8 @@ def cmd_figures(args) -> int:
 
 
 def cmd_demo(args) -> int:
+    require_matplotlib("nonsmooth demo")
+    check_directory("--out", args.out)
     _use_agg()
     from . import figures
 
@@ -377,14 +696,18 @@ def cmd_sweep(args) -> int:
     from .sweep import sweep
 
     grid = parse_grid(args.grid)
+    if args.plot and len(grid) != 2:  # before the runs, not after them
+        raise ProblemError(f"--plot draws a region map of two swept parameters; this sweep has {len(grid)}")
+    _check_outputs(args, "sweep")
     p = get_problem(args.name)
     t0, t1 = (float(v) for v in p.t_span)
     if args.t_end is not None:
         t1 = float(args.t_end)
         if not t1 > t0:
             raise ProblemError(f"--t-end must exceed the start time {t0:g}, got {t1:g}")
-    h = args.h if args.h is not None else (t1 - t0) / DEFAULT_STEPS
-    opts = {"h": h, "theta": args.theta, "backend": args.backend or "auto", "t_span": (t0, t1)}
+    step, _ = _step_defaults(args, p, (t0, t1))
+    h = step["h"]
+    opts = {"h": h, "theta": step["theta"], "backend": args.backend or "auto", "t_span": (t0, t1)}
     print(f"{p.name}: sweeping {' × '.join(f'{k} ({v.size})' for k, v in grid.items())}, outcome {args.outcome}, "
           f"h = {h:g}, t_span = {_format_value((t0, t1))}, executor {args.executor}")
     with Progress(f"sweeping {p.name} ({int(np.prod([v.size for v in grid.values()]))} runs)"):
@@ -409,8 +732,6 @@ def cmd_sweep(args) -> int:
             writer.writerows(rows)
         print(f"wrote {path}")
     if args.plot:
-        if len(names) != 2:
-            raise ProblemError(f"--plot draws a region map of two swept parameters; this sweep has {len(names)}")
         _use_agg()
         from . import plot
 
@@ -460,8 +781,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", choices=("timestepping", "event", "regularized"), default="timestepping",
                    help="solution method (default: timestepping)")
     p.add_argument("--backend", help="one-step backend for timestepping (default: auto; see 'nonsmooth backends')")
-    p.add_argument("--h", type=float, help=f"time step for timestepping (default: span / {DEFAULT_STEPS})")
-    p.add_argument("--theta", type=float, help="θ of the θ-method, in (0, 1] (default: 1, implicit Euler)")
+    p.add_argument("--h", type=float, help=f"time step for timestepping (default: the problem's, else span / "
+                                           f"{DEFAULT_STEPS})")
+    p.add_argument("--theta", type=float, help="θ of the θ-method, in (0, 1] (default: the problem's, else 1, "
+                                               "implicit Euler)")
     p.add_argument("--rtol", type=float,
                    help=f"relative tolerance, event/regularized (default {CLI_DEFAULTS['rtol']:g})")
     p.add_argument("--atol", type=float,
@@ -469,7 +792,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eps", type=float,
                    help=f"regularization ε for --method regularized (default {CLI_DEFAULTS['eps']:g})")
     p.add_argument("--out", metavar="FILE", help="write the trajectory to FILE.npz or FILE.csv")
-    p.add_argument("--plot", metavar="FILE", help="write an overview figure (FILE.png, .pdf, .svg)")
+    p.add_argument("--plot", metavar="FILE", help="write an overview figure (FILE.png, .pdf, .svg; needs matplotlib)")
+    force_arg(p)
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("backends", help="list the one-step backends and what they accept",
@@ -482,12 +806,14 @@ def build_parser() -> argparse.ArgumentParser:
                                    "per step, iterations, max residual, deviation from the best run and error "
                                    "against the event-driven reference.")
     problem_args(p)
-    p.add_argument("--h", type=float, help=f"time step (default: span / {DEFAULT_STEPS})")
-    p.add_argument("--theta", type=float, default=1.0, help="θ of the θ-method (default 1)")
+    p.add_argument("--h", type=float, help=f"time step (default: the problem's, else span / {DEFAULT_STEPS})")
+    p.add_argument("--theta", type=float, help="θ of the θ-method (default: the problem's, else 1)")
     p.add_argument("--backends", metavar="A,B,...", help="comma-separated backends (default: all registered)")
     p.add_argument("--no-reference", action="store_true", help="skip the event-driven reference run")
     p.add_argument("--out", metavar="FILE", help="write the table to FILE.md or FILE.csv")
-    p.add_argument("--plot", metavar="FILE", help="write a bar chart of time per step (FILE.png)")
+    p.add_argument("--plot", metavar="FILE", help="write bar charts of the solve time per step (FILE.png; needs "
+                                                  "matplotlib)")
+    force_arg(p)
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("sweep", help="run a problem over a grid of parameters",
@@ -499,8 +825,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a swept parameter, repeatable: NAME=START:STOP:NUM (linspace) or NAME=V1,V2,... "
                         "(a single value fixes a parameter)")
     p.add_argument("--t-end", type=float, help="end time (default: the problem's)")
-    p.add_argument("--h", type=float, help=f"time step (default: span / {DEFAULT_STEPS})")
-    p.add_argument("--theta", type=float, default=1.0, help="θ of the θ-method (default 1)")
+    p.add_argument("--h", type=float, help=f"time step (default: the problem's, else span / {DEFAULT_STEPS})")
+    p.add_argument("--theta", type=float, help="θ of the θ-method (default: the problem's, else 1)")
     p.add_argument("--backend", help="one-step backend (default: auto)")
     p.add_argument("--outcome", choices=tuple(OUTCOMES), default="regime",
                    help="what to record per run: regime (settled/moving and final mode; default), settled, "
@@ -508,13 +834,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--executor", choices=("serial", "processes"), default="serial",
                    help="run the points serially (default) or in local processes")
     p.add_argument("--out", metavar="FILE.csv", help="write the outcomes as CSV")
-    p.add_argument("--plot", metavar="FILE.png", help="region map (two swept parameters)")
+    p.add_argument("--plot", metavar="FILE.png", help="region map (two swept parameters; needs matplotlib)")
+    force_arg(p)
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("figures", help="regenerate the paper's figures",
                        description="Regenerate the figures of Kiseleva, Kuznetsov and Leonov (2018) and one "
                                    "overview figure per registered problem into OUTDIR.")
-    p.add_argument("outdir", help="directory to write PNG files into (created if missing)")
+    p.add_argument("outdir", help="directory to write PNG files into (created if missing; the figures' files in it "
+                                  "are regenerated)")
     p.add_argument("--only", metavar="A,B,...", help="comma-separated figure names (default: all): "
                    + ", ".join(_figure_names()))
     p.add_argument("--quick", action="store_true", help="coarser steps and shorter horizons (for tests)")
@@ -524,10 +852,15 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Simulate the Watt governor, the drill and the Chua system with the default "
                                    "backend, write their figures and the backend comparison table into DIR, "
                                    "and print where they are.")
-    p.add_argument("--out", default="out", metavar="DIR", help="output directory (default: out)")
+    p.add_argument("--out", default="out", metavar="DIR", help="output directory (default: out; the demo's files "
+                                                               "in it are regenerated)")
     p.add_argument("--quick", action="store_true", help="coarser steps and shorter horizons (for tests)")
     p.set_defaults(func=cmd_demo)
     return parser
+
+
+def force_arg(p) -> None:
+    p.add_argument("--force", action="store_true", help="overwrite existing --out/--plot files (refused otherwise)")
 
 
 def _figure_names() -> list[str]:

@@ -43,8 +43,33 @@ def test_show_prints_equations_parameters_defaults_and_reference(capsys):
         if isinstance(default, float):
             assert f"{default:g}" in line
     assert p.equations.splitlines()[0] in out
-    assert p.reference in out
-    assert "theorem_conditions" in out  # facts are listed
+    assert " ".join(p.reference.split()) in " ".join(out.split())  # wrapped to the terminal, words intact
+    assert "theorem_conditions:" in out  # facts are listed, a dict one entry per line
+    assert "gamma0 < a/2: True" in out
+    assert "law       Relay(lb = friction_lb, ub = friction_ub)" in out  # numba bounds by name, with their docs
+    assert "at t = 0: lb = -0.3, ub = 1.5" in out
+    assert "equilibrium(gamma, a, c)" in out  # callables by name and signature
+
+
+@pytest.mark.parametrize("name", ns.list_problems())
+def test_show_prints_no_object_reprs(capsys, name):
+    code, out, err = run(capsys, "show", name)
+    assert code == 0, err
+    for junk in ("<function", " at 0x", "CPUDispatcher", "functools.partial", "array("):
+        assert junk not in out, f"{junk!r} in 'nonsmooth show {name}'"
+    assert "law       " in out and "facts:" in out
+
+
+def test_show_rounds_arrays_and_names_lambdas():
+    assert cli._format_fact(np.array([[0.0, 1 / 3], [6.588308123, -2.8e-3]])) == "[[0, 0.333333], [6.58831, -0.0028]]"
+    assert cli._format_fact(np.float64(0.1) + 0.2) == "0.3"
+    assert cli._format_fact(np.True_) == "True"
+    assert cli.describe_callable(lambda t: 2 * t) == "(lambda)(t)"
+    law = ns.Relay(lambda t: -1.0 - t, 1.0)
+    lines = cli.describe_law(law, t=0.5)
+    assert lines[0] == "Relay(lb = (lambda), ub = 1)" and lines[-1] == "  at t = 0.5: lb = -1.5, ub = 1"
+    assert cli.describe_law(ns.Stack([ns.Sign(), ns.Complementarity()]))[1:] == [
+        "  [1] Relay(lb = -1, ub = 1): Sign", "  [2] Complementarity(): 0 ≤ y ⊥ λ ≥ 0"]
 
 
 def test_simulate_prints_summary_and_writes_npz_csv_png(capsys, tmp_path):
@@ -90,6 +115,12 @@ def test_simulate_with_named_backend(capsys):
     (["simulate", "watt", "--t-end", "-1"], "--t-end must exceed"),
     (["simulate", "watt", "--backend", "nope"], "unknown backend 'nope'"),
     (["simulate", "watt", "--h", "0.1", "--out", "x.txt"], "--out must end in .npz or .csv"),
+    (["simulate", "watt", "--plot", "x.txt"], "--plot must end in a suffix matplotlib writes"),
+    (["simulate", "watt", "-p", "A=True"], "-p A=True: A is a number (default 1.5), got 'True'"),
+    (["simulate", "watt", "-p", "A=fast"], "A is a number"),
+    (["simulate", "watt", "-p", "x0=oops"], "x0"),
+    (["compare", "watt", "--out", "x.txt"], "--out must end in .md or .csv"),
+    (["sweep", "stiction", "-g", "alpha=1.1,2", "--plot", "s.png"], "region map of two swept parameters"),
     (["figures", "/tmp/never", "--only", "nope"], "unknown figure(s) 'nope'"),
 ])
 def test_errors_are_one_line_with_nonzero_status(capsys, argv, match):
@@ -171,12 +202,87 @@ def test_compare_keeps_native_banners_off_stdout(capfd, monkeypatch):
     assert capfd.readouterr().out == "after\n"
 
 
+@pytest.mark.skipif("qpsolvers:highs" not in ns.backends.available(), reason="HiGHS (qpsolvers, highspy) not installed")
 def test_compare_with_highs_prints_only_the_table(capfd):
     code = cli.main(["compare", "watt", "--t-end", "0.2", "--h", "0.01", "--backends", "qpsolvers:highs",
                      "--no-reference"])
     out, err = capfd.readouterr()
     assert code == 0, err
     assert "HiGHS" not in out and out.startswith("watt: time-stepping")
+
+
+def _no_run(monkeypatch):
+    """Any simulation is an error: the checks under test must come before the work."""
+    import nonsmooth.methods
+    import nonsmooth.sweep  # noqa: F401 - the module, whose name the package's function shadows
+
+    def fail(*args, **kwargs):
+        raise AssertionError("the command simulated before checking its outputs")
+
+    monkeypatch.setattr(nonsmooth.methods, "simulate", fail)
+    monkeypatch.setattr(sys.modules["nonsmooth.sweep"], "sweep", fail)
+
+
+def test_existing_outputs_are_refused_without_force(capsys, tmp_path, monkeypatch):
+    npz = tmp_path / "w.npz"
+    npz.write_bytes(b"mine")
+    png = tmp_path / "w.png"
+    png.write_bytes(b"mine too")
+    with monkeypatch.context() as m:
+        _no_run(m)
+        for argv in (["simulate", "watt", "--out", str(npz)], ["simulate", "watt", "--plot", str(png)],
+                     ["compare", "watt", "--plot", str(png)],
+                     ["sweep", "stiction", "-g", "alpha=1.1,2", "-g", "k=1", "--plot", str(png)]):
+            code, out, err = run(capsys, *argv)
+            assert code == 1 and "exists; pass --force to overwrite it" in err, (argv, err)
+    assert npz.read_bytes() == b"mine" and png.read_bytes() == b"mine too"
+    code, out, err = run(capsys, "simulate", "watt", "--h", "0.01", "--t-end", "1", "--out", str(npz), "--force")
+    assert code == 0, err
+    assert np.load(npz)["x"].shape == (101, 3)
+
+
+def test_output_directories_are_checked_before_the_run(capsys, tmp_path, monkeypatch):
+    _no_run(monkeypatch)
+    blocker = tmp_path / "file"
+    blocker.write_text("a file, not a directory")
+    for argv in (["simulate", "watt", "--out", str(blocker / "sub" / "w.npz")],
+                 ["compare", "watt", "--out", str(blocker / "t.md")],
+                 ["simulate", "watt", "--plot", str(blocker / "w.png")],
+                 ["figures", str(blocker / "figs")], ["demo", "--out", str(blocker)]):
+        code, out, err = run(capsys, *argv)
+        assert code == 1 and "is a file, not a directory" in err, (argv, err)
+    code, out, err = run(capsys, "simulate", "watt", "--out", str(tmp_path))
+    assert code == 1 and "--out must end in .npz or .csv" in err
+    code, out, err = run(capsys, "simulate", "watt", "--out", str(tmp_path / "d.npz"), "--plot",
+                         str(tmp_path / "d.npz"))
+    assert code == 1
+
+
+@pytest.mark.skipif(hasattr(os, "geteuid") and os.geteuid() == 0, reason="root may write anywhere")
+def test_unwritable_output_directory_is_refused(capsys, tmp_path, monkeypatch):
+    _no_run(monkeypatch)
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        code, out, err = run(capsys, "simulate", "watt", "--out", str(locked / "new" / "w.npz"))
+        assert code == 1 and "is not writable" in err
+    finally:
+        locked.chmod(0o700)
+
+
+def test_missing_matplotlib_is_reported_with_the_install_hint_before_the_run(capsys, tmp_path, monkeypatch):
+    _no_run(monkeypatch)
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # 'import matplotlib' now raises ImportError
+    for argv in (["simulate", "watt", "--plot", str(tmp_path / "w.png")],
+                 ["compare", "watt", "--plot", str(tmp_path / "c.png")],
+                 ["sweep", "stiction", "-g", "alpha=1.1,2", "-g", "k=1", "--plot", str(tmp_path / "s.png")],
+                 ["figures", str(tmp_path / "figs")], ["demo", "--out", str(tmp_path / "demo")]):
+        code, out, err = run(capsys, *argv)
+        assert code == 1, argv
+        assert "needs matplotlib, which is not installed; install it with: pip install 'nonsmooth[plot]'" in err
+        assert out == ""
+    assert os.listdir(tmp_path) == []
 
 
 def test_figures_writes_the_requested_files(capsys, tmp_path):
@@ -191,6 +297,31 @@ def test_parse_params_literals_and_strings():
         "A": 2, "x0": [0, 1, 0], "t_span": (0, 5), "name": "fast"}
     with pytest.raises(ns.ProblemError, match="NAME=VALUE"):
         cli.parse_params(["=3"])
+
+
+def test_parse_params_checks_the_defaults_types():
+    defaults = {"A": 1.5, "n": 3, "flag": False, "kind": "fast", "box": (0.0, 1.0), "x0": None}
+    got = cli.parse_params(["A=2", "n=4.0", "flag=True", "kind=1", "box=[0, 2]", "x0=[1, 2]", "other=True"], defaults)
+    assert got == {"A": 2.0, "n": 4, "flag": True, "kind": "1", "box": [0, 2], "x0": [1, 2], "other": True}
+    assert isinstance(got["A"], float) and isinstance(got["n"], int)
+    assert cli.parse_params(["A=inf"], defaults)["A"] == float("inf")
+    for item, match in (("A=True", "A is a number"), ("A=[1]", "A is a number"), ("n=2.5", "n is an integer"),
+                        ("n=True", "n is an integer"), ("flag=1", "flag is True or False"),
+                        ("box=(0, True)", "box is a sequence of numbers"), ("box=3", "box is a sequence")):
+        with pytest.raises(ns.ProblemError, match=match):
+            cli.parse_params([item], defaults)
+
+
+def test_simulate_takes_h_and_theta_from_the_problem_when_not_given(capsys):
+    p = ns.get_problem("chua")
+    settings = getattr(p, "settings", None) or {}
+    code, out, err = run(capsys, "simulate", "chua", "--t-end", "1")
+    assert code == 0, err
+    h = settings.get("h", 1.0 / cli.DEFAULT_STEPS)
+    assert f"h = {h:g}" in out and f"theta = {settings.get('theta', 1.0):g}" in out
+    assert "defaults    " in out
+    code, out, err = run(capsys, "simulate", "chua", "--t-end", "1", "--h", "0.01", "--theta", "1")
+    assert code == 0 and "h = 0.01, theta = 1," in out and "defaults" not in out
 
 
 def test_progress_draws_only_when_enabled_and_erases_itself():
