@@ -11,7 +11,7 @@ Problems (implicit Euler, θ = 1):
 * **Drill** (nonlinear, m = 1), h = 1e-3, T = 10; members differ by the load after the jump,
   ``gamma1`` evenly in [0.1, 0.9] (each member starts at its own γ0 equilibrium).
 
-For N = 1, 10², 10⁴, 10⁵ members: the batch wall time (the compiled kernels warmed up
+For N = 1, 10², 10⁴ (and 10⁵ for Watt) members: the batch wall time (the compiled kernels warmed up
 before timing: their compile / cache-load time is reported on its own), the peak resident
 memory growth of the process, and for N ≤ 10² the same members through a Python loop of
 ``simulate``. Siconos runs one trajectory (``scripts/_siconos_watt.py``,
@@ -42,7 +42,8 @@ from bench_timestepping import run_siconos, siconos_available  # noqa: E402
 
 import nonsmooth as ns  # noqa: E402
 
-SIZES = (1, 100, 10_000, 100_000)
+#: Members per problem (the drill stops at 10^4: 10^5 members × 10^4 steps take ~15 min on two cores here).
+SIZES = {"watt": (1, 100, 10_000, 100_000), "drill": (1, 100, 10_000)}
 
 
 def parse_args(argv=None):
@@ -112,7 +113,6 @@ def siconos_rate(python: str, problem: str, T: float) -> float | None:
 
 def main(argv=None):
     args = parse_args(argv)
-    sizes = SIZES[:3] if args.quick else SIZES
     horizons = {"watt": 3.0 if args.quick else 30.0, "drill": 2.0 if args.quick else 10.0}
     load = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
@@ -124,6 +124,7 @@ def main(argv=None):
     table = ["| problem | N | trajectory-steps/s (batch) | loop of simulate | × Siconos | wall (s) | "
              "peak memory growth (MiB) |", "|---|---|---|---|---|---|---|"]
     for problem in ("watt", "drill"):
+        sizes = SIZES[problem][:3] if args.quick else SIZES[problem]
         rows = bench(problem, sizes, horizons[problem], args.repeats)
         sic = siconos_rate(args.siconos_python, problem, horizons[problem])
         if sic:
