@@ -393,29 +393,3 @@ def test_progress_log_erases_the_line_before_printing(capsys):
     progress.log("again")
     assert stream.getvalue() == "\r\033[K"  # nothing drawn, nothing erased
 
-
-FIRST_HOUR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs", "first_hour.md")
-
-
-@pytest.mark.skipif(not os.path.exists(FIRST_HOUR), reason="needs the source tree (docs/first_hour.md)")
-def test_first_hour_page_examples_run(tmp_path, monkeypatch):
-    """docs/first_hour.md's ```python blocks, in order, in one namespace, as a script would run them.
-
-    (Until tests/test_docs.py lists the page with the others.)
-    """
-    import re
-
-    text = open(FIRST_HOUR, encoding="utf-8").read()
-    blocks = re.findall(r"^```python\n(.*?)^```", text, re.M | re.S)
-    assert len(blocks) >= 4
-    monkeypatch.chdir(tmp_path)
-    namespace: dict = {"__name__": "__main__"}
-    for i, block in enumerate(blocks):
-        script = tmp_path / f"first_hour_{i}.py"
-        script.write_text(block, encoding="utf-8")
-        exec(compile(block, str(script), "exec"), namespace)  # noqa: S102 - our own documentation
-    import matplotlib.pyplot as plt
-
-    plt.close("all")
-    assert namespace["res"].success
-    assert {"oscillator.png", "oscillator.npz", "oscillator.csv"} <= set(os.listdir(tmp_path))

@@ -92,8 +92,14 @@ def test_sphinx_build_has_no_warnings(tmp_path):
     assert "closed_form" in backends and "installed here" in backends
 
 
+#: Files a page's examples write (checked after they ran).
+WRITES = {"docs/first_hour.md": {"oscillator.png", "oscillator.npz", "oscillator.csv"},
+          "docs/batch.md": {"drill_batch.png"}}
+
+
 @pytest.mark.parametrize("page", [pytest.param(page, marks=needs_source(page))
-                                  for page in ["README.md", "docs/getting_started.md", "docs/systems.md"]])
+                                  for page in ["README.md", "docs/getting_started.md", "docs/systems.md",
+                                               "docs/first_hour.md", "docs/batch.md"]])
 def test_code_examples_in_pages_run(page, tmp_path, monkeypatch):
     """Every ```python block of the page, in order, in one namespace (in a scratch directory)."""
     import matplotlib
@@ -115,3 +121,4 @@ def test_code_examples_in_pages_run(page, tmp_path, monkeypatch):
     res = namespace.get("res")
     if res is not None:
         assert res.success
+    assert WRITES.get(page, set()) <= set(os.listdir(tmp_path))
