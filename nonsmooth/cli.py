@@ -51,7 +51,8 @@ DEFAULT_STEPS = 10_000
 #: How to install the plotting extra.
 PLOT_INSTALL = "pip install 'nonsmooth[plot]'"
 #: Suffixes of the files ``--out`` writes, per command.
-OUT_SUFFIXES = {"simulate": (".npz", ".csv"), "compare": (".md", ".csv"), "sweep": (".csv",)}
+OUT_SUFFIXES = {"simulate": (".npz", ".csv"), "compare": (".md", ".csv"), "sweep": (".csv",),
+                "batch": (".npz", ".csv")}
 
 
 # --------------------------------------------------------------------------- progress
@@ -662,7 +663,7 @@ def cmd_demo(args) -> int:
     return 0
 
 
-def parse_grid(items: Sequence[str] | None) -> dict[str, np.ndarray]:
+def parse_grid(items: Sequence[str] | None, flag: str = "--grid") -> dict[str, np.ndarray]:
     """``["gamma1=0.1:1.5:15", "M=1,5,10"]`` -> parameter -> values (``start:stop:num`` is a linspace).
 
     >>> {k: v.tolist() for k, v in parse_grid(["g=0:1:3", "M=1,5"]).items()}
@@ -673,7 +674,7 @@ def parse_grid(items: Sequence[str] | None) -> dict[str, np.ndarray]:
         key, sep, value = item.partition("=")
         key = key.strip()
         if not sep or not key.isidentifier() or not value.strip():
-            raise ProblemError(f"--grid expects NAME=START:STOP:NUM or NAME=V1,V2,..., got {item!r}")
+            raise ProblemError(f"{flag} expects NAME=START:STOP:NUM or NAME=V1,V2,..., got {item!r}")
         try:
             if ":" in value:
                 start, stop, num = value.split(":")
@@ -684,11 +685,36 @@ def parse_grid(items: Sequence[str] | None) -> dict[str, np.ndarray]:
             else:
                 out[key] = np.array([float(v) for v in value.split(",")])
         except ValueError:
-            raise ProblemError(f"--grid {key}: expected START:STOP:NUM (NUM >= 1) or comma-separated numbers, "
+            raise ProblemError(f"{flag} {key}: expected START:STOP:NUM (NUM >= 1) or comma-separated numbers, "
                                f"got {value!r}") from None
     if not out:
-        raise ProblemError("sweep needs at least one --grid NAME=...")
+        raise ProblemError(f"at least one {flag} NAME=... is needed")
     return out
+
+
+def cmd_batch(args) -> int:
+    from .methods.batch import simulate_batch
+    from .registry import get_problem
+
+    params = parse_grid(args.param, flag="--param")
+    _check_outputs(args, "batch")
+    p = get_problem(args.name)
+    t0, t1 = (float(v) for v in p.t_span)
+    if args.t_end is not None:
+        t1 = float(args.t_end)
+        if not t1 > t0:
+            raise ProblemError(f"--t-end must exceed the start time {t0:g}, got {t1:g}")
+    step, note = _step_defaults(args, p, (t0, t1))
+    sizes = {k: v.size for k, v in params.items()}
+    print(f"{p.name}: a batch of {max(sizes.values())} members ({', '.join(params)} varied), h = {step['h']:g}, "
+          f"theta = {step['theta']:g}, t_span = {_format_value((t0, t1))}" + (f" ({note})" if note else ""))
+    with Progress(f"batch of {p.name}"):
+        res = simulate_batch(args.name, t_span=(t0, t1), params=params, h=step["h"], theta=step["theta"],
+                             summary_from=args.summary_from, workers=args.workers)
+    print(res.summary())
+    if args.out:
+        print(f"wrote {res.save(args.out)}")
+    return 0 if res.success.all() else 1
 
 
 def cmd_sweep(args) -> int:
@@ -837,6 +863,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="FILE.png", help="region map (two swept parameters; needs matplotlib)")
     force_arg(p)
     p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("batch", help="simulate many members of a problem at once (compiled, every core)",
+                       description="Simulate N members of a registered problem in one compiled batch: each --param "
+                                   "gives N values (members are zipped, not a grid); print the members' summary.")
+    p.add_argument("name", help="problem name (see 'nonsmooth list')")
+    p.add_argument("--param", "-p", action="append", metavar="NAME=SPEC", required=True,
+                   help="a varied parameter, repeatable: NAME=START:STOP:NUM (linspace) or NAME=V1,V2,...; "
+                        "every --param has the same number of values")
+    p.add_argument("--t-end", type=float, help="end time (default: the problem's)")
+    p.add_argument("--h", type=float, help=f"time step (default: the problem's, else span / {DEFAULT_STEPS})")
+    p.add_argument("--theta", type=float, help="θ of the θ-method (default: the problem's, else 1)")
+    p.add_argument("--summary-from", type=float, help="summaries over t >= this time (default: the whole run)")
+    p.add_argument("--workers", type=int, help="threads (default: every core)")
+    p.add_argument("--out", metavar="FILE", help="write the members (.npz: every array; .csv: a row per member)")
+    force_arg(p)
+    p.set_defaults(func=cmd_batch)
 
     p = sub.add_parser("figures", help="regenerate the paper's figures",
                        description="Regenerate the figures of Kiseleva, Kuznetsov and Leonov (2018) and one "

@@ -82,7 +82,7 @@ def test_bad_input_is_refused_before_any_work():
     with pytest.raises(ns.ProblemError, match="x0 must be finite; member 1"):
         ns.simulate_batch(watt, [[0, 0, 0], [np.nan, 0, 0]], (0, 1), h=1e-2)
     with pytest.raises(ns.ProblemError, match="same length N"):
-        ns.simulate_batch("drill", params={"gamma1": [0.1, 0.2], "M": [1.0]})
+        ns.simulate_batch("drill", params={"gamma1": [0.1, 0.2], "M": [1.0, 2.0, 3.0]})
     with pytest.raises(ns.ProblemError, match="h is required"):
         ns.simulate_batch(watt, np.zeros((2, 3)), (0, 1))
 
@@ -95,3 +95,21 @@ def test_workers_limit_gives_the_same_members():
     np.testing.assert_array_equal(a.x_final, b.x_final)
     with pytest.raises(ns.ProblemError, match="workers"):
         ns.simulate_batch(p, x0=x0, workers=0)
+
+
+def test_save_and_the_command_line(tmp_path, capsys):
+    from nonsmooth import cli
+
+    batch = ns.simulate_batch("drill", params={"gamma1": [0.2, 0.6], "M": 5.0}, t_span=(0.0, 2.0))
+    data = np.load(batch.save(tmp_path / "b.npz"))
+    np.testing.assert_array_equal(data["x_final"], batch.x_final)
+    np.testing.assert_array_equal(data["param_gamma1"], [0.2, 0.6])
+    assert data["status"].tolist() == ["success", "success"]
+    out = tmp_path / "b.csv"
+    code = cli.main(["batch", "drill", "-p", "gamma1=0.2:0.6:2", "-p", "M=5", "--t-end", "2", "--out", str(out)])
+    assert code == 0 and "members     2  (2 succeeded" in capsys.readouterr().out
+    rows = out.read_text().splitlines()
+    assert rows[0].startswith("gamma1,M,success,status,x1_final") and len(rows) == 3
+    assert float(rows[2].split(",")[4]) == pytest.approx(batch.x_final[1, 0], abs=1e-15)
+    assert cli.main(["batch", "drill", "-p", "gamma1=0.2:0.6:2", "--out", str(out)]) == 1  # exists: no --force
+    assert "--force" in capsys.readouterr().err

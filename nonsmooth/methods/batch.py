@@ -91,6 +91,43 @@ class BatchResult:
         """Number of members."""
         return self.x_final.shape[0]
 
+    def save(self, path) -> str:
+        """Write the batch to ``.npz`` (every array, the parameters as ``param_<name>``) or ``.csv``.
+
+        The CSV has one row per member: its parameters, success, status, final state, sliding
+        fraction, switches and first arrival.
+        """
+        import os
+
+        path = os.fspath(path)
+        if os.path.dirname(path):
+            os.makedirs(os.path.dirname(path), exist_ok=True)
+        n = self.x_final.shape[1]
+        params = {f"param_{k}": np.asarray(v) for k, v in self.params.items()}
+        if path.endswith(".npz"):
+            arrays = {k: getattr(self, k) for k in ("x_final", "lam_final", "mode_final", "success", "n_steps", "x_min",
+                                                    "x_max", "n_switches", "sliding_fraction", "first_arrival")}
+            extra = {} if self.t is None else {"t": self.t, "x": self.x}
+            np.savez_compressed(path, **arrays, **extra, **params, status=self.status.astype(str),
+                                message=self.message.astype(str))
+        elif path.endswith(".csv"):
+            import csv
+
+            names = [k for k in params if np.ndim(params[k]) == 1]
+            with open(path, "w", encoding="utf-8", newline="") as fh:
+                writer = csv.writer(fh)
+                writer.writerow([*(k.removeprefix("param_") for k in names), "success", "status",
+                                 *(f"x{j + 1}_final" for j in range(n)), "sliding_fraction", "n_switches",
+                                 "first_arrival"])
+                for i in range(self.size):
+                    writer.writerow([*(repr(float(params[k][i])) for k in names), int(self.success[i]),
+                                     str(self.status[i]), *(repr(float(v)) for v in self.x_final[i]),
+                                     repr(float(self.sliding_fraction[i])), int(self.n_switches[i]),
+                                     repr(float(self.first_arrival[i]))])
+        else:
+            raise ProblemError(f"the output path must end in .npz or .csv, got {path!r}")
+        return path
+
     def summary(self) -> str:
         """A few lines for humans."""
         ok = int(self.success.sum())
@@ -122,8 +159,9 @@ def _members(system_or_problem, x0, t_span, params):
             raise ProblemError(f"problem {name!r} has no parameter {', '.join(map(repr, unknown))}; "
                                f"its parameters: {', '.join(valid)}")
         columns = {k: np.atleast_1d(np.asarray(v)) for k, v in params.items()}
-        sizes = {k: c.shape[0] for k, c in columns.items()}
-        N = _batch_size(sizes, x0)
+        sizes = {k: c.shape[0] for k, c in columns.items() if c.shape[0] != 1}  # a single value is shared
+        N = _batch_size(sizes or {k: 1 for k in columns}, x0)
+        columns = {k: np.broadcast_to(c, (N,) + c.shape[1:]) if c.shape[0] == 1 else c for k, c in columns.items()}
         base = get_problem(name)
         problems = []
         for i in range(N):
@@ -245,8 +283,8 @@ def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: f
     t_span : (t0, t1), optional
         Default: the problem's.
     params : dict or (N, k) array, optional
-        ``{parameter name: (N,) values}`` for a problem name; an ``(N, k)`` array of ``args`` vectors for a
-        system with ``args``.
+        ``{parameter name: (N,) values}`` for a problem name (a single value is shared by every member);
+        an ``(N, k)`` array of ``args`` vectors for a system with ``args``.
     h, theta : float, optional
         Step and θ (default: the problem's settings; ``h`` is required for a bare system).
     t_eval : array_like, optional
