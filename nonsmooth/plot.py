@@ -11,11 +11,11 @@ The shading of ``mode == 0`` phases uses the mode codes of
 What that phase is called depends on what ``y`` is, so the plots name it by one
 rule (:func:`phase_name`): **stuck** where ``y`` is a velocity or a slip held at
 zero by friction (the drill at ``s = c`` does not turn; a mass at rest), listed
-per problem in :data:`PHASE_NAMES`; **sliding** otherwise (the default: ``y = 0``
+per problem in its ``phase_name``; **sliding** otherwise (the default: ``y = 0``
 is a motion along the switching surface, as for the Watt governor, Chua's system
 and relay feedback). Every plotting function takes ``phase_label=`` to say it
-otherwise. States are named as the problem's paper names them (:data:`STATE_NAMES`,
-:func:`state_names`), ``x1, x2, ...`` for other systems.
+otherwise. States are named as the problem's paper names them (the problem's
+``state_names``, :func:`state_names`), ``x1, x2, ...`` for other systems.
 
 Legends are drawn outside the data (right of the axes by default; ``legend=``
 takes ``"right"``, ``"below"``, ``"inside"`` or ``None``).
@@ -41,22 +41,6 @@ SLIDING_COLOR = "0.85"
 #: The registered problems' state names as their papers write them. They belong in the
 #: :class:`~nonsmooth.Problem` (a ``state_names`` field, which :func:`state_names` reads first);
 #: until problems carry them, the plots look them up here.
-STATE_NAMES: dict[str, tuple[str, ...]] = {
-    "watt": ("y1", "y2", "y3"),
-    "drill": ("s", "y", "x"),
-    "chua": ("x1", "x2", "x3"),
-    "optimal_control": ("x1", "x2"),
-    "stiction": ("x1", "x2"),
-    "relay_feedback": ("x1", "x2", "x3"),
-    "two_masses": ("x1", "x2", "v1", "v2"),
-}
-
-#: The word for a ``mode == 0`` phase where it is not :data:`DEFAULT_PHASE_NAME`: "stuck" for
-#: problems whose ``y`` is a velocity or a slip that friction holds at zero (the drill at
-#: ``s = c``, a mass at rest). Like :data:`STATE_NAMES`, it belongs in the Problem later
-#: (a ``phase_name`` field, read first).
-PHASE_NAMES: dict[str, str] = {"drill": "stuck", "stiction": "stuck", "two_masses": "stuck"}
-
 #: The word for a ``mode == 0`` phase of any other system: ``y = 0`` along the switching surface.
 DEFAULT_PHASE_NAME = "sliding"
 
@@ -121,8 +105,20 @@ def _problem_name(obj) -> str | None:
     return None
 
 
+def _registered(problem):
+    """The Problem behind ``problem`` (itself, or the registered problem of that name), else None."""
+    if hasattr(problem, "system") and hasattr(problem, "state_names"):
+        return problem
+    name = _problem_name(problem)
+    if name is None:
+        return None
+    from .registry import get_problem, list_problems
+
+    return get_problem(name) if name in list_problems() else None
+
+
 def state_names(problem=None, n: int | None = None) -> list[str]:
-    """Names of the states: the problem's own ``state_names``, else :data:`STATE_NAMES`, else ``x1, ..., xn``.
+    """Names of the states: the problem's ``state_names`` (the paper's), else ``x1, ..., xn``.
 
     Parameters
     ----------
@@ -136,8 +132,8 @@ def state_names(problem=None, n: int | None = None) -> list[str]:
     >>> state_names("drill", 3), state_names(None, 2)
     (['s', 'y', 'x'], ['x1', 'x2'])
     """
-    own = getattr(problem, "state_names", None)
-    names = [str(v) for v in own] if own else list(STATE_NAMES.get(_problem_name(problem) or "", ()))
+    found = _registered(problem)
+    names = [str(v) for v in found.state_names] if found is not None else []
     if n is not None and len(names) != n:
         names = [f"x{i + 1}" for i in range(n)]
     return names
@@ -146,18 +142,15 @@ def state_names(problem=None, n: int | None = None) -> list[str]:
 def phase_name(problem=None) -> str:
     """What a ``mode == 0`` phase of ``problem`` is called in plots: ``"stuck"`` or ``"sliding"``.
 
-    The problem's own ``phase_name`` if it has one, else :data:`PHASE_NAMES`, else
-    :data:`DEFAULT_PHASE_NAME` (see the module's docstring for the rule).
+    The problem's ``phase_name``, else :data:`DEFAULT_PHASE_NAME` (see the module's docstring for the rule).
 
     Examples
     --------
     >>> phase_name("drill"), phase_name("watt"), phase_name(None)
     ('stuck', 'sliding', 'sliding')
     """
-    own = getattr(problem, "phase_name", None)
-    if isinstance(own, str) and own:
-        return own
-    return PHASE_NAMES.get(_problem_name(problem) or "", DEFAULT_PHASE_NAME)
+    found = _registered(problem)
+    return found.phase_name if found is not None else DEFAULT_PHASE_NAME
 
 
 def sliding_intervals(t: np.ndarray, mode: np.ndarray, component: int | None = None) -> list[tuple[float, float]]:
@@ -738,7 +731,7 @@ def save(fig, path, *, dpi: int = 100) -> str:
 
 
 __all__ = [
-    "DEFAULT_PHASE_NAME", "PHASE_NAMES", "STATE_NAMES", "backend_comparison", "concepts", "law_characteristic",
+    "DEFAULT_PHASE_NAME", "backend_comparison", "concepts", "law_characteristic",
     "multiplier", "overview", "phase_name", "phase_portrait", "region_map", "save", "shade_sliding",
     "sliding_intervals", "state_names", "switching_window", "time_series",
 ]

@@ -57,6 +57,9 @@ class Problem:
     expect : callable ``expect(result) -> str | None``, optional
         For a run from the problem's own ``x0`` over its own ``t_span``: ``None`` when the end of the
         run agrees with the facts, else a sentence saying what is wrong (the summary prints it)
+    state_names : tuple of str, the states as the paper names them (plots, saved results)
+    phase_name : str, what a ``mode == 0`` phase is: ``"sliding"`` along the switching surface, or
+        ``"stuck"`` where ``y`` is a velocity or slip that friction holds at zero
     """
 
     name: str
@@ -70,6 +73,8 @@ class Problem:
     facts: dict[str, Any] = field(default_factory=dict)
     settings: dict[str, Any] = field(default_factory=dict)
     expect: Callable[[Any], str | None] | None = None
+    state_names: tuple[str, ...] = ()
+    phase_name: str = "sliding"
 
 
 def _builtin_function(name: str) -> Callable[..., Problem]:

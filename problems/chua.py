@@ -123,6 +123,7 @@ def chua(
     )
     return Problem(
         name="chua",
+        state_names=("x1", "x2", "x3"),
         system=system,
         x0=initial_state(x0, HIDDEN_START, 3),
         t_span=time_span(t_span, (0.0, 100.0)),

@@ -273,6 +273,8 @@ def drill(
         target = equilibrium(gamma1, a, c) if all(conditions.values()) else None
     return Problem(
         name="drill",
+        state_names=("s", "y", "x"),
+        phase_name="stuck",
         system=system,
         x0=initial_state(x0, equilibrium(gamma0, a, c), 3),
         t_span=time_span(t_span, (0.0, 30.0)),

@@ -157,6 +157,7 @@ def optimal_control(*, x0=None, t_span=None) -> Problem:
         rest = None
     return Problem(
         name="optimal_control",
+        state_names=("x1", "x2"),
         system=system,
         x0=x0,
         t_span=time_span(t_span, (0.0, 3.0)),

@@ -96,6 +96,7 @@ def relay_feedback(
     system = LinearSystem(A=A, B=-b.reshape(3, 1), C=[[1.0, 0.0, 0.0]], law=Sign())
     return Problem(
         name="relay_feedback",
+        state_names=("x1", "x2", "x3"),
         system=system,
         x0=initial_state(x0, (0.0, -0.001, -0.02), 3),
         t_span=time_span(t_span, (0.0, 20.0)),

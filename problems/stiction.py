@@ -114,6 +114,8 @@ def stiction(*, alpha: float = 1.5, k: float = 1.0, x0=None, t_span=None) -> Pro
     rest = filippov_rest_position(x0[0], k=k) if x0[1] == 0 and 1.0 < k * x0[0] <= 3.0 else None
     return Problem(
         name="stiction",
+        state_names=("x1", "x2"),
+        phase_name="stuck",
         system=system,
         x0=x0,
         t_span=time_span(t_span, (0.0, 10.0)),

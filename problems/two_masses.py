@@ -113,6 +113,8 @@ def two_masses(
     energy_of = partial(energy, m1=m1, m2=m2, k1=k1, k2=k2)
     return Problem(
         name="two_masses",
+        state_names=("x1", "x2", "v1", "v2"),
+        phase_name="stuck",
         system=system,
         x0=x0,
         t_span=time_span(t_span, (0.0, 30.0)),

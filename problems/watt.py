@@ -97,6 +97,7 @@ def watt(*, A: float = 1.5, B: float = 1.1, x0=None, t_span=None) -> Problem:
     )
     return Problem(
         name="watt",
+        state_names=("y1", "y2", "y3"),
         system=system,
         x0=initial_state(x0, (-0.5, 1.0, 1.2), 3),
         t_span=time_span(t_span, (0.0, 30.0)),

@@ -254,7 +254,9 @@ def test_state_names_and_phase_names_per_problem():
     assert plot.state_names("chua", 3) == ["x1", "x2", "x3"]
     assert plot.state_names("drill", 4) == ["x1", "x2", "x3", "x4"]  # names of another length are not used
     assert plot.state_names(ns.get_problem("two_masses"), 4) == ["x1", "x2", "v1", "v2"]
-    assert set(plot.STATE_NAMES) == set(ns.list_problems())  # every registered problem is named
+    for name in ns.list_problems():  # every registered problem names its states
+        p = ns.get_problem(name)
+        assert len(p.state_names) == p.x0.size and p.phase_name in ("sliding", "stuck")
     assert plot.phase_name("drill") == plot.phase_name("stiction") == plot.phase_name("two_masses") == "stuck"
     assert plot.phase_name("watt") == plot.phase_name("chua") == plot.phase_name(None) == "sliding"
 
