@@ -38,9 +38,6 @@ from .results import MODE_INTERIOR
 #: Colour of shaded sliding intervals.
 SLIDING_COLOR = "0.85"
 
-#: The registered problems' state names as their papers write them. They belong in the
-#: :class:`~nonsmooth.Problem` (a ``state_names`` field, which :func:`state_names` reads first);
-#: until problems carry them, the plots look them up here.
 #: The word for a ``mode == 0`` phase of any other system: ``y = 0`` along the switching surface.
 DEFAULT_PHASE_NAME = "sliding"
 
