@@ -545,12 +545,17 @@ def _problem_and_span(args):
 
     params = parse_params(args.param, problem_parameters(args.name))
     p = get_problem(args.name, **params)
+    return p, _span(args, p)
+
+
+def _span(args, p) -> tuple[float, float]:
+    """The problem's ``t_span``, its end replaced by ``--t-end`` when given (and checked)."""
     t0, t1 = (float(v) for v in p.t_span)
     if args.t_end is not None:
         t1 = float(args.t_end)
         if not t1 > t0:
             raise ProblemError(f"--t-end must exceed the start time {t0:g}, got {t1:g}")
-    return p, (t0, t1)
+    return t0, t1
 
 
 def cmd_simulate(args) -> int:
@@ -699,11 +704,7 @@ def cmd_batch(args) -> int:
     params = parse_grid(args.param, flag="--param")
     _check_outputs(args, "batch")
     p = get_problem(args.name)
-    t0, t1 = (float(v) for v in p.t_span)
-    if args.t_end is not None:
-        t1 = float(args.t_end)
-        if not t1 > t0:
-            raise ProblemError(f"--t-end must exceed the start time {t0:g}, got {t1:g}")
+    t0, t1 = _span(args, p)
     step, note = _step_defaults(args, p, (t0, t1))
     sizes = {k: v.size for k, v in params.items()}
     print(f"{p.name}: a batch of {max(sizes.values())} members ({', '.join(params)} varied), h = {step['h']:g}, "
@@ -726,11 +727,7 @@ def cmd_sweep(args) -> int:
         raise ProblemError(f"--plot draws a region map of two swept parameters; this sweep has {len(grid)}")
     _check_outputs(args, "sweep")
     p = get_problem(args.name)
-    t0, t1 = (float(v) for v in p.t_span)
-    if args.t_end is not None:
-        t1 = float(args.t_end)
-        if not t1 > t0:
-            raise ProblemError(f"--t-end must exceed the start time {t0:g}, got {t1:g}")
+    t0, t1 = _span(args, p)
     step, _ = _step_defaults(args, p, (t0, t1))
     h = step["h"]
     opts = {"h": h, "theta": step["theta"], "backend": args.backend or "auto", "t_span": (t0, t1)}
