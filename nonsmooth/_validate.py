@@ -69,5 +69,20 @@ def check_t_span(t_span) -> tuple[float, float]:
     return t0, t1
 
 
+def positive_int(value, name: str) -> int:
+    """Return ``value`` as an int ``>= 1`` (not a bool, not a float), or raise ProblemError naming ``name``."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ProblemError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+def number_in(value, name: str, low: float, high: float) -> float:
+    """Return ``value`` as a float in the open interval ``(low, high)``, or raise ProblemError naming ``name``."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)) or not (
+            low < value < high):
+        raise ProblemError(f"{name} must be a number in ({low:g}, {high:g}), got {value!r}")
+    return float(value)
+
+
 def _shape_text(shape) -> str:
     return "(" + ", ".join("any" if s is None else str(s) for s in shape) + ")"

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._validate import number_in, positive_int
 from ..onestep import Status
 from .base import Backend, Capabilities, RawSolution
 
@@ -126,10 +127,8 @@ class EnumerationOptions:
     tol: float = 1e-10
 
     def __post_init__(self):
-        if isinstance(self.max_size, bool) or not isinstance(self.max_size, (int, np.integer)) or self.max_size < 1:
-            raise ValueError(f"max_size must be a positive integer, got {self.max_size!r}")
-        if isinstance(self.tol, bool) or not isinstance(self.tol, (int, float)) or not 0 < self.tol < 1:
-            raise ValueError(f"tol must be a number in (0, 1), got {self.tol!r}")
+        positive_int(self.max_size, "max_size")
+        number_in(self.tol, "tol", 0, 1)
 
 
 class EnumerationBackend(Backend):

@@ -55,6 +55,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._validate import positive_int
 from ..onestep import Status
 from .base import Backend, Capabilities, RawSolution
 
@@ -399,10 +400,8 @@ class LemkeOptions:
     compiled: bool = True
 
     def __post_init__(self):
-        if self.max_pivots is not None and (isinstance(self.max_pivots, bool)
-                                            or not isinstance(self.max_pivots, (int, np.integer))
-                                            or self.max_pivots < 1):
-            raise ValueError(f"max_pivots must be a positive integer or None, got {self.max_pivots!r}")
+        if self.max_pivots is not None:
+            positive_int(self.max_pivots, "max_pivots")
         if not isinstance(self.compiled, (bool, np.bool_)):
             raise ValueError(f"compiled must be True or False, got {self.compiled!r}")
 

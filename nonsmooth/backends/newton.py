@@ -44,6 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._validate import number_in, positive_int
 from ..onestep import Status, natural_residual
 from .base import Backend, Capabilities, RawSolution
 
@@ -142,11 +143,8 @@ class NewtonOptions:
     def __post_init__(self):
         if self.merit not in ("fischer_burmeister", "min"):
             raise ValueError(f"merit must be 'fischer_burmeister' or 'min', got {self.merit!r}")
-        if isinstance(self.tol, bool) or not isinstance(self.tol, (int, float)) or not 0 < self.tol < 1:
-            raise ValueError(f"tol must be a number in (0, 1), got {self.tol!r}")
-        if (isinstance(self.max_iterations, bool) or not isinstance(self.max_iterations, (int, np.integer))
-                or self.max_iterations < 1):
-            raise ValueError(f"max_iterations must be a positive integer, got {self.max_iterations!r}")
+        number_in(self.tol, "tol", 0, 1)
+        positive_int(self.max_iterations, "max_iterations")
         if not isinstance(self.line_search, (bool, np.bool_)):
             raise ValueError(f"line_search must be True or False, got {self.line_search!r}")
 

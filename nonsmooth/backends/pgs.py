@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._validate import number_in, positive_int
 from ..onestep import Status
 from .base import Backend, Capabilities, RawSolution
 
@@ -97,14 +98,9 @@ class PGSOptions:
     compiled: bool = True
 
     def __post_init__(self):
-        if isinstance(self.tol, bool) or not isinstance(self.tol, (int, float)) or not 0 < self.tol < 1:
-            raise ValueError(f"tol must be a number in (0, 1), got {self.tol!r}")
-        if (isinstance(self.max_sweeps, bool) or not isinstance(self.max_sweeps, (int, np.integer))
-                or self.max_sweeps < 1):
-            raise ValueError(f"max_sweeps must be a positive integer, got {self.max_sweeps!r}")
-        if (isinstance(self.relaxation, bool) or not isinstance(self.relaxation, (int, float))
-                or not 0 < self.relaxation < 2):
-            raise ValueError(f"relaxation must be a number in (0, 2), got {self.relaxation!r}")
+        number_in(self.tol, "tol", 0, 1)
+        positive_int(self.max_sweeps, "max_sweeps")
+        number_in(self.relaxation, "relaxation", 0, 2)
         if not isinstance(self.compiled, (bool, np.bool_)):
             raise ValueError(f"compiled must be True or False, got {self.compiled!r}")
 

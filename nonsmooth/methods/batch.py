@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validate import check_t_span, positive
+from .._validate import check_t_span, positive, positive_int
 from ..errors import ProblemError
 from ..onestep import DEFAULT_TOL
 from ..results import RunStatus
@@ -315,8 +315,7 @@ def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: f
     if newton not in NEWTON_MODES:
         raise ProblemError(f"newton must be one of {NEWTON_MODES}, got {newton!r}")
     tol, newton_tol = positive(tol, "tol"), positive(newton_tol, "newton_tol")
-    if isinstance(max_newton, bool) or not isinstance(max_newton, (int, np.integer)) or max_newton < 1:
-        raise ProblemError(f"max_newton must be a positive integer, got {max_newton!r}")
+    max_newton = positive_int(max_newton, "max_newton")
     if h > t_span[1] - t_span[0]:
         raise ProblemError(f"h = {h} exceeds the length of t_span = {t_span}")
     N = X0.shape[0]
@@ -421,8 +420,7 @@ def _run_with_threads(kernel, args, workers):
     if workers is None:
         kernel(*args)
         return
-    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
-        raise ProblemError(f"workers must be a positive integer, got {workers!r}")
+    workers = positive_int(workers, "workers")
     previous = numba.get_num_threads()
     numba.set_num_threads(min(int(workers), numba.config.NUMBA_NUM_THREADS))
     try:

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._validate import positive
+from .._validate import positive, positive_int
 from ..backends import get_backend
 from ..errors import ProblemError, SolverError
 from ..onestep import DEFAULT_TOL
@@ -102,8 +102,7 @@ def save_indices(grid: Grid, save_every: int, save_at) -> tuple[np.ndarray, np.n
         k = np.clip(np.floor((times - grid.t0) / grid.h + 1e-9).astype(np.int64), 0, K)
         idx = np.unique(np.concatenate([k, np.minimum(k + 1, K)]))
         return idx, times
-    if isinstance(save_every, bool) or not isinstance(save_every, (int, np.integer)) or save_every < 1:
-        raise ProblemError(f"save_every must be a positive integer, got {save_every!r}")
+    positive_int(save_every, "save_every")
     idx = np.arange(0, K + 1, save_every, dtype=np.int64)
     if idx[-1] != K:
         idx = np.append(idx, K)
@@ -475,8 +474,7 @@ def simulate_timestepping(
         raise ProblemError(f"newton must be one of {NEWTON_MODES}, got {newton!r}")
     tol = positive(tol, "tol")
     newton_tol = positive(newton_tol, "newton_tol")
-    if isinstance(max_newton, bool) or not isinstance(max_newton, (int, np.integer)) or max_newton < 1:
-        raise ProblemError(f"max_newton must be a positive integer, got {max_newton!r}")
+    max_newton = positive_int(max_newton, "max_newton")
     if not hasattr(system, "dimensions"):
         raise ProblemError(f"system must be a LinearSystem or NonlinearSystem, got {type(system).__name__}")
     if compiled not in (None, True, False):
