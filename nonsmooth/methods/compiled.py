@@ -32,6 +32,11 @@ compiles them with ``cache=True``. numba's cache then keys the machine code on
 that name, the signature and this file's timestamp: the first process on a
 machine compiles (seconds), every later one loads. Parameters ``p`` are data
 (an array argument), so a new parameter value never compiles anything.
+
+:func:`lti_scalar_run` is the measured special case of :func:`run` for LTI
+systems with ``m = 1`` (scalars instead of length-one arrays: 44 vs 276 ns per
+saved Watt step). :func:`run_batch` maps the loop over the members of a batch
+with ``prange`` (:mod:`nonsmooth.methods.batch`).
 """
 
 from __future__ import annotations
