@@ -53,7 +53,7 @@ import numpy as np
 
 from ..results import MODE_INTERIOR
 from . import kernels
-from .kernels import branch_residual, gauss_solve_inplace, solve_step
+from .kernels import branch_residual, gauss_solve_inplace, solve_box, solve_scalar
 
 # -- named state (numba types them as named tuples; defined here so cached code can refer to them) ------
 
@@ -171,12 +171,19 @@ def run(k0, k1, grid, opts, data, p, tab, carry, rec, summ):
                 if not np.isfinite(qs[i]):
                     return NONFINITE_STATE, k
             first = counters[COUNT_HAVE_MODE] == 0
-            solved, amb, iters = solve_step(Ms, qs, lbs, ubs, slbs, subs, r, lam_i, mode_i, first, counters)
+            if m == 1:  # scalars in and out (kernels.solve_scalar): the common case at a few ns
+                solved, z, md, amb, res = solve_scalar(Ms[0, 0], qs[0], lbs[r, 0], ubs[r, 0], slbs[r, 0],
+                                                       subs[r, 0], lam_i[0], mode_i[0], first)
+                lam_i[0] = z
+                mode_i[0] = md
+                iters = 0
+            else:
+                solved, amb, iters = solve_box(Ms, qs, lbs[r], ubs[r], lam_i, mode_i, first, counters)
+                res = branch_residual(Ms, qs, lam_i, lbs, ubs, slbs, subs, r) if solved else np.inf
             counters[COUNT_HAVE_MODE] = 1
             total += iters
             if not solved:
                 return NO_SOLUTION, k
-            res = branch_residual(Ms, qs, lam_i, lbs, ubs, slbs, subs, r)
             if not res <= tol:
                 return RESIDUAL, k
             dx = 0.0
@@ -276,9 +283,9 @@ def lti_output(tk1, r, x, lam, p, data, te, y):
 def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec, summ):
     """:func:`run` for an LTI system with ``m = 1``: the multiplier, mode and bounds held as scalars.
 
-    The measured special case of the skeleton (same step, same solve, same
-    checks, same outcome codes): with arrays of length one and the generic
-    provider a Watt step costs ≈ 220 ns here, with scalars ≈ 35 ns.
+    The measured special case of the skeleton (same step, same solve
+    :func:`~nonsmooth.methods.kernels.solve_scalar`, same checks, same outcome
+    codes), without the generic provider and the arrays of length one.
     """
     x, lam_arr, mode_arr, counters = carry
     lbs, ubs, slbs, subs, ta, te = tab
@@ -293,11 +300,6 @@ def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec, summ):
     timed_a = ta.shape[0] > 0
     timed_e = te.shape[0] > 0
     lam, mode = lam_arr[0], mode_arr[0]
-    Z = np.empty((3, 1))
-    Ms1 = np.empty((1, 1))
-    qs1 = np.empty(1)
-    lam1 = np.empty(1)
-    mode1 = np.empty(1, dtype=np.int8)
     S = idx.shape[0]
     pos = counters[COUNT_POS]
     rows = lbs.shape[0]
@@ -326,26 +328,15 @@ def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec, summ):
             xf[i] = acc
             q += C[0, i] * acc
         qs = s * q
-        amb = False
-        if Ms > 0.0 and slb == lb and sub == ub:  # monotone: the unique projection
-            z = min(max(-qs / Ms, lb), ub)
-            md = kernels.classify(Ms * z + qs, kernels.ZERO_TOL * (1.0 + abs(qs)))
-        else:  # up to three solutions: the mode policy (kernels.select) picks
-            count = kernels.scalar_candidates(Ms, qs, lb, ub, slb, sub, lam, Z)
-            if count == 0:
-                code, step = NO_SOLUTION, k
-                break
-            Ms1[0, 0], qs1[0], lam1[0], mode1[0] = Ms, qs, lam, mode
-            c = kernels.select(Z, count, Ms1, qs1, mode1, lam1, counters[COUNT_HAVE_MODE] == 0) if count > 1 else 0
-            z = Z[c, 0]
-            md = kernels.classify(Ms * z + qs, kernels.ZERO_TOL * (1.0 + abs(qs)))
-            amb = count > 1
+        if not np.isfinite(qs):
+            code, step = NONFINITE_STATE, k
+            break
+        solved, z, md, amb, res = solve_scalar(Ms, qs, lb, ub, slb, sub, lam, mode,
+                                               counters[COUNT_HAVE_MODE] == 0)
+        if not solved:
+            code, step = NO_SOLUTION, k
+            break
         counters[COUNT_HAVE_MODE] = 1
-        w = Ms * z + qs
-        lower = (abs(z - lb) if np.isfinite(lb) else np.inf) + max(0.0, -w)
-        upper = (abs(z - ub) if np.isfinite(ub) else np.inf) + max(0.0, w)
-        static = abs(w) + max(0.0, slb - z) + max(0.0, z - sub)
-        res = min(min(lower, upper), static) / (1.0 + abs(qs))  # kernels.branch_residual for m = 1
         if not res <= tol:
             code, step = RESIDUAL, k
             break

@@ -13,14 +13,15 @@ A step's problem is the box VI of :mod:`nonsmooth.modes`::
 with per component the branches ``z = lb, w ≥ 0`` (mode ``LOWER``),
 ``z = ub, w ≤ 0`` (``UPPER``) and ``w = 0, z ∈ [lb_s, ub_s]`` (``INTERIOR``).
 
-* :func:`solve_step` — ``m = 1``: closed form (the projection
-  ``Π_[lb,ub](−q/M)`` when monotone; otherwise the up-to-three branch points,
-  and :func:`select` applies the mode policy). ``m > 1`` (monotone laws): the
-  previous step's mode is tried first (:func:`solve_in_mode`: one linear solve
-  for the interior components, then the branch conditions are verified), and
-  Lemke's method on the box VI when the guess fails.
+* :func:`solve_scalar` — ``m = 1``, scalars in and out: closed form (the
+  projection ``Π_[lb,ub](−q/M)`` when monotone; otherwise the up-to-three branch
+  points, and :func:`select` applies the mode policy).
+* :func:`solve_box` — ``m > 1`` (monotone laws): the previous step's mode is
+  tried first (:func:`solve_in_mode`: one linear solve for the interior
+  components, then the branch conditions are verified), and Lemke's method on
+  the box VI when the guess fails.
 * :func:`branch_residual` — the one residual of every loop: per component the
-  distance to its nearest branch, scaled by ``1 + ‖q‖∞`` (for a monotone law it
+  distance to its nearest branch (:func:`branch_distance`), scaled by ``1 + ‖q‖∞`` (for a monotone law it
   vanishes exactly where :func:`nonsmooth.onestep.natural_residual` does).
 * :func:`select` — the mode policy of :mod:`nonsmooth.modes` on a candidate list.
 """
@@ -61,12 +62,26 @@ def classify(w, tol):
 
 
 @_inline
-def branch_residual(M, q, z, lb, ub, slb, sub, r):
-    r"""``max_i min(lower_i, upper_i, static_i) / (1 + ‖q‖∞)`` with ``w = Mz + q``, bounds of row ``r``.
+def branch_distance(w, z, lb, ub, slb, sub):
+    """One component's distance to its nearest branch: ``min(lower, upper, static)``.
 
-    ``lower_i = |z_i − lb_i| + max(0, −w_i)``, ``upper_i = |z_i − ub_i| + max(0, w_i)``,
-    ``static_i = |w_i| + dist(z_i, [lb_s,i, ub_s,i])``; an infinite bound's branch is absent.
-    NaN anywhere gives NaN (never a pass). The bounds are ``(R, m)`` tables (one row per step).
+    ``lower = |z − lb| + max(0, −w)``, ``upper = |z − ub| + max(0, w)``,
+    ``static = |w| + dist(z, [lb_s, ub_s])``; an infinite bound's branch is absent; NaN for NaN input.
+    """
+    if not (np.isfinite(w) and np.isfinite(z)):
+        return np.nan
+    lower = (abs(z - lb) if np.isfinite(lb) else np.inf) + max(0.0, -w)
+    upper = (abs(z - ub) if np.isfinite(ub) else np.inf) + max(0.0, w)
+    static = abs(w) + max(0.0, slb - z) + max(0.0, z - sub)
+    return min(min(lower, upper), static)
+
+
+@_inline
+def branch_residual(M, q, z, lb, ub, slb, sub, r):
+    r"""``max_i branch_distance_i / (1 + ‖q‖∞)`` with ``w = Mz + q``, bounds of row ``r`` of the tables.
+
+    Zero exactly at solutions (for a monotone law where :func:`nonsmooth.onestep.natural_residual`
+    vanishes); NaN anywhere gives NaN (never a pass). The bounds are ``(R, m)`` tables.
     """
     m = q.shape[0]
     qn = 0.0
@@ -77,13 +92,10 @@ def branch_residual(M, q, z, lb, ub, slb, sub, r):
         w = q[i]
         for j in range(m):
             w += M[i, j] * z[j]
-        if not (np.isfinite(w) and np.isfinite(z[i])):
+        d = branch_distance(w, z[i], lb[r, i], ub[r, i], slb[r, i], sub[r, i])
+        if not d == d:
             return np.nan
-        lo, hi = lb[r, i], ub[r, i]
-        lower = (abs(z[i] - lo) if np.isfinite(lo) else np.inf) + max(0.0, -w)
-        upper = (abs(z[i] - hi) if np.isfinite(hi) else np.inf) + max(0.0, w)
-        static = abs(w) + max(0.0, slb[r, i] - z[i]) + max(0.0, z[i] - sub[r, i])
-        res = max(res, min(min(lower, upper), static))
+        res = max(res, d)
     return res / (1.0 + qn)
 
 
@@ -217,38 +229,37 @@ def solve_in_mode(M, q, lb, ub, guess, z):
 
 
 @_inline
-def solve_step(Ms, qs, lbs, ubs, slbs, subs, r, lam, mode, first, counters):
-    """Solve the step's box VI (bounds: row ``r`` of the tables) in place into ``lam``, ``mode``.
+def solve_scalar(M, q, lb, ub, slb, sub, prev_z, prev_mode, first):
+    """The scalar step ``w = M z + q`` with scalars in and out: ``(solved, z, mode, ambiguous, residual)``.
 
-    Returns ``(solved, ambiguous, iterations)``. ``counters[2]`` counts the m > 1
-    steps whose previous-mode guess held, ``counters[3]`` those that needed
-    Lemke. A non-monotone law (``[lb_s, ub_s] ≠ [lb, ub]``) with ``m > 1`` is not
-    handled here (the numpy loop enumerates). The scalar monotone case — by far
-    the most common step — is inlined into the loop; the others are calls.
+    The monotone case (``M > 0``, no static interval) is the projection ``Π_[lb,ub](−q/M)``, inlined
+    into the loops — passing scalars, not length-one arrays, is what keeps it at a few nanoseconds;
+    otherwise :func:`scalar_branches` (the candidates and the mode policy) is called.
     """
-    if qs.shape[0] == 1:
-        M, q = Ms[0, 0], qs[0]
-        lb, ub = lbs[r, 0], ubs[r, 0]
-        if M > 0.0 and slbs[r, 0] == lb and subs[r, 0] == ub:  # monotone: the unique projection
-            z = min(max(-q / M, lb), ub)
-            lam[0] = z
-            mode[0] = classify(M * z + q, ZERO_TOL * (1.0 + abs(q)))
-            return True, False, 0
-        return solve_scalar_branches(M, q, lb, ub, slbs[r, 0], subs[r, 0], Ms, qs, lam, mode, first)
-    return solve_box(Ms, qs, lbs[r], ubs[r], lam, mode, first, counters)
+    if M > 0.0 and slb == lb and sub == ub:
+        z = min(max(-q / M, lb), ub)
+        amb = False
+    else:
+        count, z = scalar_branches(M, q, lb, ub, slb, sub, prev_z, prev_mode, first)
+        if count == 0:
+            return False, prev_z, prev_mode, False, np.inf
+        amb = count > 1
+    w = M * z + q
+    return True, z, classify(w, ZERO_TOL * (1.0 + abs(q))), amb, branch_distance(w, z, lb, ub, slb, sub) / (
+        1.0 + abs(q))
 
 
 @_njit
-def solve_scalar_branches(M, q, lb, ub, slb, sub, Ms, qs, lam, mode, first):
-    """The scalar step with up to three solutions (``M ≤ 0`` or a static interval): the mode policy picks."""
+def scalar_branches(M, q, lb, ub, slb, sub, prev_z, prev_mode, first):
+    """``(count, z)``: the scalar step's branch points (up to three) and the one the mode policy keeps."""
     Z = np.empty((3, 1))
-    count = scalar_candidates(M, q, lb, ub, slb, sub, lam[0], Z)
-    if count == 0:
-        return False, False, 0
-    c = select(Z, count, Ms, qs, mode, lam, first) if count > 1 else 0
-    lam[0] = Z[c, 0]
-    modes_of(Ms, qs, lam, mode)
-    return True, count > 1, 0
+    count = scalar_candidates(M, q, lb, ub, slb, sub, prev_z, Z)
+    if count <= 1:
+        return count, Z[0, 0]
+    Ms = np.full((1, 1), M)
+    qs = np.full(1, q)
+    c = select(Z, count, Ms, qs, np.full(1, prev_mode, dtype=np.int8), np.full(1, prev_z), first)
+    return count, Z[c, 0]
 
 
 @_njit
