@@ -11,7 +11,6 @@ from .errors import BackendNotAvailable, BackendRejected, NonsmoothError, Proble
 from .filippov import FilippovSystem
 from .laws import Complementarity, Law, Relay, Sign, Stack, Stiction
 from .methods import simulate
-from .methods.batch import BatchResult, simulate_batch
 from .onestep import BoxVI, OneStepResult, Status, natural_residual
 from .registry import Problem, get_problem, list_problems
 from .results import Event, RunStatus, SimulationResult
@@ -20,6 +19,15 @@ from .sweep import SweepResult, sweep
 from .systems import LinearSystem, NonlinearSystem
 
 __version__ = "0.1.0"
+
+
+def __getattr__(name):
+    """``simulate_batch`` and ``BatchResult`` load on first use: they import numba, ``import nonsmooth`` does not."""
+    if name in ("simulate_batch", "BatchResult"):
+        from .methods import batch
+
+        return getattr(batch, name)
+    raise AttributeError(f"module 'nonsmooth' has no attribute {name!r}")
 
 
 __all__ = [

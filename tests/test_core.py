@@ -97,3 +97,14 @@ def test_compiled_residual_pass_equals_natural_residual():
         np.testing.assert_allclose(w, M @ z + q, rtol=1e-14)
         z[0] = np.nan
         assert _residual(M, q, lb, ub, z, w) == np.inf == ns.natural_residual(M, q, lb, ub, z)
+
+
+def test_import_nonsmooth_stays_light():
+    """``import nonsmooth`` loads neither numba nor scipy nor a solver package (they come with their first use)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, nonsmooth; heavy = [m for m in ('numba', 'scipy', 'osqp', 'qpsolvers') if m in sys.modules]; "
+            "print(heavy); nonsmooth.simulate_batch; assert 'numba' in sys.modules")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.strip() == "[]"

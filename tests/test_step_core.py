@@ -191,3 +191,12 @@ def test_a_diverging_m2_run_is_never_a_success():
     for compiled in (True, False):
         r = ns.simulate(system, [1.0, 0.0], (0.0, 2000.0), h=0.5, theta=0.0, compiled=compiled, throw=False)
         assert r.status == "nonfinite" and not r.success, (compiled, r.status)
+
+
+def test_a_function_changing_shape_mid_run_is_named_with_step_and_time():
+    def f(t, x):
+        return np.zeros(2) if t < 0.05 else np.zeros(3)
+
+    system = ns.NonlinearSystem(f, [[0.0], [-1.0]], lambda t, x: np.array([x[1]]), ns.Sign())
+    with pytest.raises(ns.ProblemError, match=r"^f returned shape \(3,\) at t = 0.05 \(step 4\), expected \(2,\)"):
+        ns.simulate(system, [1.0, 0.0], (0.0, 1.0), h=0.01)

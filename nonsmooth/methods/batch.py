@@ -339,7 +339,7 @@ def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: f
     compile_time = time.perf_counter() - t_c
     timed_bounds = spec.tabulate is not None
     tabs = _member_tables(systems, m, grid, timed_bounds)
-    datas = _stack(_dedup(_per_unique(_dedup(systems, _system_key), lambda s: step_data(
+    datas = _stack(_dedup(_per_unique(systems, lambda s: step_data(
         s, grid, theta, np.ascontiguousarray(s.law_arrays(m, grid.t0).sign, float), m)), _array_key))
     P = np.ascontiguousarray(columns["args"]) if "args" in columns else np.array(
         [np.empty(0) if s.args is None else s.args for s in systems], dtype=float).reshape(N, -1)
@@ -371,14 +371,6 @@ def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: f
                    OITER, ONEWT, OAMB, columns, wall, compile_time, name)
 
 
-def _system_key(system) -> bytes:
-    """Members with equal step matrices (LTI) or model data (nonlinear) share them."""
-    if system.is_linear:
-        return _array_key([system.A, system.B, system.C, system.D] + [v for v in (system.a, system.e)
-                                                                     if not callable(v)]) + bytes([callable(system.a)])
-    return _array_key([np.zeros(0) if system._G_const is None else system._G_const, system.D_matrix(1)])
-
-
 #: Largest total size (bytes) of per-member tables of Python-callable time-dependent bounds or inputs.
 TABLE_BYTES_LIMIT = 2 << 30
 
@@ -393,24 +385,23 @@ def _member_tables(systems, m, grid, timed_bounds):
     from .timestepping import StepTables
 
     K = grid.n_steps
-    first = StepTables(systems[0], m, grid)
-    per_member_rows = (K if (first.timed_law and not timed_bounds) else 1) * 4 * m + (
-        (K + 1) * systems[0].n + K * m if first.timed_inputs else 0)
-    if per_member_rows * 8 * len(systems) > TABLE_BYTES_LIMIT:
-        raise ProblemError(f"the members' time-dependent bounds/inputs are Python functions: their tables over "
-                           f"{K} steps would take {per_member_rows * 8 * len(systems) / 2**30:.1f} GiB; write them "
-                           "as numba functions (tabulated inside the kernel) or run fewer members or steps")
-    def tables_of(system):
-        tables = StepTables(system, m, grid)
-        if timed_bounds:
-            lb = ub = slb = sub = np.zeros((1, m))
-        else:
-            lb, ub, slb, sub = tables._bounds(0, K)
-        a, e = tables._inputs(0, K)
-        return core.Tables(lb, ub, slb, sub, a, e)
-
     same_inputs = _dedup(systems, lambda s: (id(s.law), _array_key([] if s.args is None else [s.args]),
                                              id(getattr(s, "a", None)), id(getattr(s, "e", None))))
+    first = StepTables(systems[0], m, grid)
+    per_table = (K if (first.timed_law and not timed_bounds) else 1) * 4 * m + (
+        (K + 1) * systems[0].n + K * m if first.timed_inputs else 0)
+    size = per_table * 8 * len({id(s) for s in same_inputs})
+    if size > TABLE_BYTES_LIMIT:
+        raise ProblemError(f"the members' time-dependent bounds/inputs are Python functions: their tables over "
+                           f"{K} steps would take {size / 2**30:.1f} GiB; write them as numba functions "
+                           "(tabulated inside the kernel) or run fewer members or steps")
+
+    def tables_of(system):
+        tables = StepTables(system, m, grid)
+        lb, ub, slb, sub = (np.zeros((1, m)),) * 4 if timed_bounds else tables.bounds(0, K)
+        a, e = tables.inputs(0, K)
+        return core.Tables(lb, ub, slb, sub, a, e)
+
     return _stack(_dedup(_per_unique(same_inputs, tables_of), _array_key))
 
 

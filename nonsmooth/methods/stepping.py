@@ -18,6 +18,7 @@ import numpy as np
 
 from ..backends import get_backend
 from ..backends.enumeration import enumerate_solutions
+from ..errors import ProblemError
 from ..onestep import BoxVI
 from . import kernels
 from .compiled import NEWTON, NO_SOLUTION, NONFINITE_MODEL, NONFINITE_STATE, OK, RESIDUAL, SINGULAR
@@ -165,16 +166,20 @@ class NewtonProvider:
         sysm = self.system
         n = x.size
         fx = sysm.f_at(tk1, xi)
-        J = np.eye(n) - hk * self.theta * sysm.jac_f_at(tk1, xi)
+        gv = sysm.g_at(tk1, xi)
+        Gx = sysm.G_at(tk1, xi)
+        m = gv.size
+        for name, value, shape in (("f", fx, (n,)), ("G", Gx, (n, m))):  # before anything uses them
+            if value.shape != shape:
+                raise ProblemError(f"{name} returned shape {value.shape} at t = {tk1:.6g} (step {k}), expected {shape}")
+        Jf, gx = sysm.jac_f_at(tk1, xi), sysm.jac_g_at(tk1, xi)
+        for name, value, shape in (("jac_f", Jf, (n, n)), ("jac_g", gx, (m, n))):
+            if value.shape != shape:
+                raise ProblemError(f"{name} returned shape {value.shape} at t = {tk1:.6g} (step {k}), expected {shape}")
+        J = np.eye(n) - hk * self.theta * Jf
         if not self.constant_G:
             J -= hk * sysm.jac_G_at(tk1, xi, lam)
         r = xi - x - hk * (self.theta * fx + explicit)
-        Gx = sysm.G_at(tk1, xi)
-        gv = sysm.g_at(tk1, xi)
-        gx = sysm.jac_g_at(tk1, xi)
-        for name, value, shape in (("f", fx, (n,)), ("G", Gx, (n, gv.size)), ("jac_g", gx, (gv.size, n))):
-            if value.shape != shape:
-                raise ValueError(f"{name} returned shape {value.shape} at t = {tk1:.6g}, expected {shape}")
         if not all(np.all(np.isfinite(v)) for v in (r, J, gv, gx)):
             return NONFINITE_MODEL, None, None, None, None, None
         try:

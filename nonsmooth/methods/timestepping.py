@@ -164,7 +164,8 @@ class StepTables:
         self._none_a = np.zeros((0, max(n, 1)))
         self._none_e = np.zeros((0, m))
 
-    def _bounds(self, k0: int, k1: int):
+    def bounds(self, k0: int, k1: int):
+        """``(lb, ub, slb, sub)`` for the steps ``k0 ≤ k < k1`` (one row when constant)."""
         if not self.timed_law:
             return self.const
         times = np.asarray(self.grid.time(np.arange(k0 + 1, k1 + 1)), dtype=float)
@@ -181,7 +182,8 @@ class StepTables:
         return tuple(np.ascontiguousarray(v, dtype=float) for v in (arrays.lb, arrays.ub, arrays.static_lb,
                                                                      arrays.static_ub))
 
-    def _inputs(self, k0: int, k1: int):
+    def inputs(self, k0: int, k1: int):
+        """``(a, e)``: ``a`` at ``t_k0 … t_k1``, ``e`` at ``t_{k0+1} … t_k1`` (empty when constant)."""
         if not self.timed_inputs:
             return self._none_a, self._none_e
         sysm = self.system
@@ -202,8 +204,8 @@ class StepTables:
 
     def compiled_chunks(self):
         for k0, k1 in self.ranges():
-            lb, ub, slb, sub = self._bounds(k0, k1)
-            a, e = self._inputs(k0, k1)
+            lb, ub, slb, sub = self.bounds(k0, k1)
+            a, e = self.inputs(k0, k1)
             yield k0, k1, core.Tables(lb, ub, slb, sub, a, e)
 
     def chunks(self):
