@@ -38,6 +38,7 @@ class RunStatus(str, enum.Enum):
     DEGENERATE = "degenerate"  #: both fields tangent to the surface (event-driven)
     REPELLING = "repelling"  #: a repelling switching surface: the Filippov solution is not unique (event-driven)
     INTEGRATION_FAILED = "integration_failed"  #: the smooth integrator failed (event-driven, regularized)
+    TERMINATED = "terminated"  #: a terminal user event stopped the run (a success; the message names the event)
 
     def __str__(self) -> str:
         return self.value
@@ -76,7 +77,10 @@ class SimulationResult:
     backend : str  (the backend that solved the steps; for ``auto``, the one picked)
     n_steps : int  (steps taken, saved or not)
     wall_time : float (seconds)
-    events : tuple of Event (event-driven method only)
+    events : tuple of Event (switching events found by the event-driven method)
+    t_events : tuple of (k_i,) arrays, the times of each user event function (``events=``), as solve_ivp
+    x_events : tuple of (k_i, n) arrays, the states there
+    meta : dict, what is needed to rerun it (method, options, problem and parameters, x0, t_span, version, names)
     extras : dict (method-specific: compile time, dense output, ...)
     """
 
@@ -98,6 +102,9 @@ class SimulationResult:
     wall_time: float
     events: tuple = ()
     extras: dict[str, Any] = field(default_factory=dict)
+    t_events: tuple = ()
+    x_events: tuple = ()
+    meta: dict[str, Any] = field(default_factory=dict)
 
     @property
     def max_residual(self) -> float:
