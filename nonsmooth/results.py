@@ -39,6 +39,8 @@ class RunStatus(str, enum.Enum):
     REPELLING = "repelling"  #: a repelling switching surface: the Filippov solution is not unique (event-driven)
     INTEGRATION_FAILED = "integration_failed"  #: the smooth integrator failed (event-driven, regularized)
     TERMINATED = "terminated"  #: a terminal user event stopped the run (a success; the message names the event)
+    TIME_LIMIT = "time_limit"  #: the wall-clock limit (``time_limit=``) was reached; the result is the partial run
+    MAX_STEPS = "max_steps"  #: the step cap (``max_steps=``) was reached before t1; the result is the partial run
 
     def __str__(self) -> str:
         return self.value
