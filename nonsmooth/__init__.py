@@ -22,18 +22,25 @@ __version__ = "0.1.0"
 
 
 def __getattr__(name):
-    """``simulate_batch`` and ``BatchResult`` load on first use: they import numba, ``import nonsmooth`` does not."""
+    """``simulate_batch`` and ``BatchResult`` load on first use: they import numba, ``import nonsmooth`` does not.
+
+    ``load`` (read a saved result, :func:`nonsmooth.results.load`) is looked up here too.
+    """
     if name in ("simulate_batch", "BatchResult"):
         from .methods import batch
 
         return getattr(batch, name)
+    if name == "load":
+        from .results import load
+
+        return load
     raise AttributeError(f"module 'nonsmooth' has no attribute {name!r}")
 
 
 __all__ = [
     "BackendNotAvailable", "BackendRejected", "BatchResult", "BoxVI", "Complementarity", "Event", "FilippovSystem",
     "Law",
-    "LinearSystem",
+    "LinearSystem", "load",
     "NonlinearSystem", "NonsmoothError", "OneStepResult", "Problem", "ProblemError", "Relay", "RunStatus",
     "SimulationResult",
     "Sign", "SolverError", "Stack", "Status", "Stiction", "backends", "get_problem", "list_problems",

@@ -127,7 +127,17 @@ def locate(spec: EventSpec, ta: float, tb: float, ga: float, gb: float, state: C
 
     if xtol <= 0.0:
         xtol = 4.0 * np.spacing(max(abs(ta), abs(tb), 1.0))
-    return float(brentq(lambda t: evaluate(spec, t, state(t), args), ta, tb, xtol=xtol, rtol=4 * np.finfo(float).eps))
+
+    def g(t):
+        # the given end values at the ends: the extension there may differ by rounding (a state projected
+        # onto a surface at the start of an arc), and the bracket must keep the signs that detected it
+        if t == ta:
+            return ga
+        if t == tb:
+            return gb
+        return evaluate(spec, t, state(t), args)
+
+    return float(brentq(g, ta, tb, xtol=xtol, rtol=4 * np.finfo(float).eps))
 
 
 class EventLog:
@@ -145,7 +155,14 @@ class EventLog:
         return bool(self.specs)
 
     def record(self, i: int, t: float, x: np.ndarray) -> bool:
-        """Log event ``i`` at ``(t, x)``; True when it is terminal and its count is reached (the run stops)."""
+        """Log event ``i`` at ``(t, x)``; True when it is terminal and its count is reached (the run stops).
+
+        An occurrence at exactly the time of the previous one of the same event is
+        the same occurrence (a zero of ``g`` at a step end, seen by the steps on both
+        sides of it): it is logged and counted once.
+        """
+        if self._t[i] and self._t[i][-1] == float(t):
+            return False
         self._t[i].append(float(t))
         self._x[i].append(np.array(x, dtype=float, copy=True))
         if self.left[i] > 0:
@@ -160,6 +177,31 @@ class EventLog:
 
     def x_events(self) -> tuple[np.ndarray, ...]:
         return tuple(np.asarray(x, dtype=float).reshape(len(x), self.n) for x in self._x)
+
+    def check(self, ta: float, tb: float, g_a: list[float], state: Callable[[float], np.ndarray], args=None,
+              substeps: int = 1) -> tuple[float | None, list[float]]:
+        """Find, locate and log the events of the interval ``(ta, tb]`` of a continuous extension ``state``.
+
+        ``g_a`` are the event values at ``ta`` (those at the end of the previous
+        interval). The interval is checked on ``substeps`` equal parts, so that a
+        function crossing zero and back within it is still seen when a part
+        separates the crossings. Occurrences are logged in time order; the time of
+        the terminal one that stops the run is returned (``None`` if none), with
+        the event values at ``tb`` (to pass as ``g_a`` of the next interval).
+        """
+        grid = np.linspace(ta, tb, substeps + 1) if substeps > 1 else (ta, tb)
+        hits, g0 = [], list(g_a)
+        for a, b in zip(grid[:-1], grid[1:]):
+            xb = state(b)
+            g1 = [evaluate(spec, float(b), xb, args) for spec in self.specs]
+            for i, spec in enumerate(self.specs):
+                if crossed(g0[i], g1[i], spec.direction):
+                    hits.append((locate(spec, float(a), float(b), g0[i], g1[i], state, args), i))
+            g0 = g1
+        for t, i in sorted(hits):
+            if self.record(i, t, state(t)):
+                return t, g0
+        return None, g0
 
     def stop_message(self) -> str:
         """What the result's message says when a terminal event ended the run."""

@@ -26,6 +26,18 @@ def _unpack(system_or_problem, x0, t_span):
     return system_or_problem, x0, t_span, None
 
 
+def check_t_eval(t_eval, t_span) -> np.ndarray | None:
+    """``t_eval`` as a sorted 1-D array inside ``t_span`` (``None`` stays ``None``), or ProblemError naming it."""
+    if t_eval is None:
+        return None
+    t0, t1 = t_span
+    times = as_vector(t_eval, "t_eval")
+    if times.size == 0 or np.any(np.diff(times) < 0) or times[0] < t0 or times[-1] > t1:
+        raise ProblemError(f"t_eval must be sorted and inside t_span = ({t0}, {t1}), non-empty; got "
+                           f"{times.size} times" + (f" in [{times.min()}, {times.max()}]" if times.size else ""))
+    return times
+
+
 def _own_start(problem, x0, t_span) -> bool:
     return np.array_equal(np.asarray(x0, dtype=float), problem.x0) and tuple(t_span) == tuple(problem.t_span)
 
@@ -52,9 +64,18 @@ def simulate(system, x0=None, t_span=None, *, method: str = "timestepping", **op
         ``regularized``: Aizerman–Pyatnitskiy, the law replaced by ``law.regularized(eps)``
         and a stiff scipy integrator (``eps``, ``rtol``, ``atol`` required).
 
+    events : callable or sequence of callables, optional
+        User events with :func:`scipy.integrate.solve_ivp`'s contract (``g(t, x)``,
+        ``g(t, x, p)`` for a system with ``args``; attributes ``terminal`` and
+        ``direction``): see :mod:`nonsmooth.events`. Their times and states are in
+        ``result.t_events`` and ``result.x_events``.
+    t_eval : array_like, optional
+        Output times (sorted, inside ``t_span``), the same option for every method.
+
     Returns
     -------
     SimulationResult
+        With ``meta`` filled by :func:`run_metadata` (enough to rerun it).
     """
     system, x0, t_span, problem = _unpack(system, x0, t_span)
     x0 = as_vector(x0, "x0")
@@ -67,6 +88,7 @@ def simulate(system, x0=None, t_span=None, *, method: str = "timestepping", **op
         options = {**problem.settings, **options}  # the problem's recommended settings, the caller's win
     _check_options(method, target, options)
     result = target(system, x0, t_span, **options)
+    result.meta.update(run_metadata(method, target, options, system, x0, t_span, problem, result))
     if problem is not None:
         result.extras["problem"] = {"name": problem.name, "params": dict(problem.params)}
         if problem.expect is not None and result.success and _own_start(problem, x0, t_span):
@@ -90,3 +112,61 @@ def _check_options(method: str, target, options: dict) -> None:
     missing = [p for p in valid if params[p].default is params[p].empty and p not in options]
     if missing:
         raise ProblemError(f"method {method!r} needs {', '.join(map(repr, missing))} (no default on purpose)")
+
+
+def _option_value(value):
+    """An option in JSON types; a backend object by its name, another object by its ``repr``."""
+    from ..results import _NotPlain, _plain
+
+    try:
+        return _plain(value)
+    except _NotPlain:
+        name = getattr(value, "name", None)
+        return name if isinstance(name, str) and name else repr(value)
+
+
+def run_metadata(method: str, target, options: dict, system, x0, t_span, problem, result) -> dict:
+    """What :attr:`SimulationResult.meta` records (plain JSON types, so that it saves exactly).
+
+    Keys: ``nonsmooth_version``; ``method``; ``options`` (every option of the method
+    as used: the caller's, the problem's settings, and the defaults, except ``None``
+    defaults and ``events``); ``problem`` (``{"name", "params"}`` for a registered
+    problem, else ``None``); ``system`` (its class name); ``x0``; ``t_span``; ``args``
+    (the system's parameter vector or ``None``); ``state_names`` (the problem's, else
+    ``x1 … xn``); ``output_names`` (``y1 … ym``); ``events`` (the event functions'
+    names: callables are not saved, pass them again to rerun).
+
+    A registered problem reruns with ``simulate(get_problem(meta["problem"]["name"],
+    **meta["problem"]["params"]), meta["x0"], meta["t_span"], method=meta["method"],
+    **meta["options"])``.
+    """
+    from .. import __version__
+    from ..events import normalise_events
+
+    params = inspect.signature(target).parameters
+    used = {}
+    for name, par in params.items():
+        if par.kind is not par.KEYWORD_ONLY or name == "events":
+            continue
+        value = options.get(name, par.default)
+        if value is par.empty or (value is None and par.default is None):
+            continue
+        used[name] = _option_value(value)
+    n, m = result.x.shape[1], result.lam.shape[1]
+    names = tuple(getattr(problem, "state_names", ()) or ()) if problem is not None else ()
+    outputs = tuple(getattr(problem, "output_names", ()) or ()) if problem is not None else ()
+    args = getattr(system, "args", None)
+    return {
+        "nonsmooth_version": __version__,
+        "method": method,
+        "options": used,
+        "problem": None if problem is None else {"name": problem.name,
+                                                 "params": {k: _option_value(v) for k, v in problem.params.items()}},
+        "system": type(system).__name__,
+        "x0": [float(v) for v in np.asarray(x0, dtype=float)],
+        "t_span": [float(t_span[0]), float(t_span[1])],
+        "args": None if args is None else _option_value(args),
+        "state_names": list(names) if len(names) == n else [f"x{i + 1}" for i in range(n)],
+        "output_names": list(outputs) if len(outputs) == m else [f"y{j + 1}" for j in range(m)],
+        "events": [spec.name for spec in normalise_events(options.get("events"))],
+    }

@@ -73,10 +73,14 @@ import numpy as np
 
 from .._validate import as_vector, positive
 from ..errors import ProblemError, SolverError
-from ..results import MODE_INTERIOR, MODE_LOWER, MODE_UPPER, Event, SimulationResult
+from ..events import EventLog, evaluate, normalise_events
+from ..results import MODE_INTERIOR, MODE_LOWER, MODE_UPPER, Event, RunStatus, SimulationResult
 
 #: scipy integrators usable for the arcs (``solve_ivp`` names).
 INTEGRATORS = ("DOP853", "Radau", "RK45", "BDF", "LSODA")
+
+#: Without ``t_eval`` the saved points are never farther apart than ``(t1 − t0) / DEFAULT_POINTS``.
+DEFAULT_POINTS = 1000
 
 _EPS = np.finfo(float).eps
 
@@ -166,6 +170,16 @@ class _Model:
         _, _, _, a, b = self.parts(t, x)
         return a + b * lam
 
+    def project(self, t, x):
+        """``x`` moved onto ``g(t, x) = 0`` (a few Newton steps along ``∇g``)."""
+        for _ in range(3):
+            r = self.y(t, x)
+            if r == 0.0:
+                break
+            dg = self.grad(t, x)
+            x = x - (r / float(dg @ dg)) * dg
+        return x
+
 
 @dataclass(frozen=True)
 class Arc:
@@ -182,7 +196,10 @@ class EventSolution:
 
     ``sol(t)`` gives the state (``(n,)`` for a scalar ``t``, ``(k, n)`` for ``k``
     times: time-first), ``sol.lam(t)`` the multiplier and ``sol.mode(t)`` the mode,
-    on ``[sol.t_min, sol.t_max]``.
+    on ``[sol.t_min, sol.t_max]``. On each arc it is the integrator's dense output of
+    its steps; on sliding (sticking) arcs that output is projected onto ``y = 0``, so
+    the state is on the surface exactly (to rounding), not only to the tolerance.
+    This is the ``extras["dense"]`` behind :meth:`SimulationResult.sol`.
     """
 
     def __init__(self, model: _Model, seg_start, seg_interp, arcs):
@@ -208,6 +225,10 @@ class EventSolution:
         for i in np.unique(idx):
             sel = idx == i
             out[sel] = np.asarray(self._seg_interp[i](tt[sel])).T
+        arcs = self._arc_index(tt)
+        for k in np.flatnonzero([self.arcs[i].mode == MODE_INTERIOR for i in arcs]):
+            clamp = self.arcs[arcs[k]].law_time_max
+            out[k] = self._model.project(tt[k] if clamp is None else min(tt[k], clamp), out[k])
         return out[0] if np.ndim(t) == 0 else out
 
     def _arc_index(self, tt):
@@ -236,7 +257,7 @@ class _Runner:
     SUBSTEPS = 4
 
     def __init__(self, model, t_span, rtol, atol, integrator, max_step, drift, breakpoints,
-                 max_events, zeno_interval, zeno_count):
+                 max_events, zeno_interval, zeno_count, log, spacing):
         import scipy.integrate as si
 
         self.model = model
@@ -256,6 +277,10 @@ class _Runner:
         self.n_steps = 0
         self.nfev = 0
         self._short = 0
+        self.log = log  #: the user events (an EventLog)
+        self.args = getattr(model.system, "args", None)
+        self.g_user: list[float] = []  #: the user event values at the current end of the solution
+        self.spacing = spacing  #: largest gap between saved points (None: step ends and events only)
 
     # -- one arc -------------------------------------------------------------------
     def _solver(self, mode, t_a, x_a, t_end, clamp):
@@ -380,14 +405,22 @@ class _Runner:
                             hits.append((root, k, tag))
                     if hits:
                         break
+                state = self._state(mode, dense, tl)
+                t_stop = min(hits)[0] if hits else t_new
+                if self.log:
+                    t_user, self.g_user = self.log.check(t_old, t_stop, self.g_user, state, self.args,
+                                                         self.SUBSTEPS)
+                    if t_user is not None:  # a terminal user event ends the run here
+                        hits = [(t_user, -1, "terminal")]
+                self._segment(t_old, dense)
                 if hits:
                     root, _, reason = min(hits)
-                    t, x = root, dense(root)
-                    self._segment(t_old, dense)
+                    t, x = root, state(root)
+                    self._sample(t_old, t, state, mode, clamp)
                     self.points.append((t, x.copy(), mode, clamp))
                     break
-                self._segment(t_old, dense)
-                self.points.append((t_new, x_new, mode, clamp))
+                self._sample(t_old, t_new, state, mode, clamp)
+                self.points.append((t_new, x_new if mode != MODE_INTERIOR else state(t_new), mode, clamp))
                 e_old = e_new
         finally:
             self.nfev += solver.nfev
@@ -399,6 +432,20 @@ class _Runner:
     def _segment(self, t_lo, interp):
         self.seg_start.append(t_lo)
         self.seg_interp.append(interp)
+
+    def _state(self, mode, dense, tl):
+        """The arc's continuous extension on one step: its dense output, on ``y = 0`` when sliding."""
+        if mode != MODE_INTERIOR:
+            return dense
+        return lambda s: self.model.project(tl(s), dense(s))
+
+    def _sample(self, ta, tb, state, mode, clamp):
+        """Points inside ``(ta, tb)`` at most ``spacing`` apart (the default output)."""
+        if self.spacing is None or tb - ta <= self.spacing:
+            return
+        k = int(np.ceil((tb - ta) / self.spacing))
+        for s in np.linspace(ta, tb, k + 1)[1:-1]:
+            self.points.append((float(s), np.asarray(state(s), dtype=float), mode, clamp))
 
     # -- decisions on the surface ------------------------------------------------
     def _eps_time(self, t, x, F):
@@ -467,14 +514,8 @@ class _Runner:
         return MODE_LOWER if self._second(t, x, MODE_LOWER) < 0 else MODE_UPPER
 
     def project(self, t, x):
-        """``x`` moved onto ``g(t, x) = 0`` (a few Newton steps along ``∇g``)."""
-        for _ in range(3):
-            r = self.model.y(t, x)
-            if r == 0.0:
-                break
-            dg = self.model.grad(t, x)
-            x = x - (r / float(dg @ dg)) * dg
-        return x
+        """``x`` moved onto ``g(t, x) = 0``."""
+        return self.model.project(t, x)
 
     def record_event(self, t, x, kind):
         ev = self.events
@@ -500,12 +541,15 @@ class _Runner:
                 x = self.project(t, x)
         else:
             mode = MODE_UPPER if y0 > 0 else MODE_LOWER
+        self.g_user = [evaluate(spec, t, x, self.args) for spec in self.log.specs]
         while True:
             nxt = next((b for b in self.breakpoints if b > t), self.t1)
             clamp = None if nxt == self.t1 else float(np.nextafter(nxt, -np.inf))
             t, x, reason, clamp = self.arc(mode, t, x, nxt, clamp)
             tl = t if clamp is None else min(t, clamp)
             kind = None
+            if reason == "terminal":
+                return
             if reason == "end":
                 if t >= self.t1:
                     return
@@ -541,6 +585,7 @@ def simulate_event(
     max_events: int = 100_000,
     zeno_interval: float | None = None,
     zeno_count: int = 20,
+    events=None,
     throw: bool = True,
 ) -> SimulationResult:
     """Event-driven Filippov / GLY reference solution (see the module docstring).
@@ -556,8 +601,11 @@ def simulate_event(
         Tolerances of the arc integrator; required (no silent defaults).
     t_eval : array_like, optional
         Times at which to sample the dense output (sorted, inside ``t_span``).
-        Default: the integrator's steps plus every event time, the latter twice
-        (end of one arc, start of the next) so that ``λ`` and ``mode`` jump there.
+        Default: every integrator step end, every event time twice (end of one
+        arc, start of the next, so that ``λ`` and ``mode`` jump there), and the
+        dense output sampled inside the steps so that no two points are farther
+        apart than ``(t1 − t0) / DEFAULT_POINTS`` (1000): at least 1000 points, a
+        smooth curve when plotted. ``res.sol(t)`` gives the state at any other time.
     integrator : {"DOP853", "Radau", "RK45", "BDF", "LSODA"}
         scipy integrator of the arcs.
     max_step : float
@@ -571,6 +619,14 @@ def simulate_event(
         Zeno detection: stop after ``max_events`` events, or when ``zeno_count``
         consecutive events are closer than ``zeno_interval``
         (default ``1e-9 (t1 − t0)``).
+    events : callable or sequence of callables, optional
+        User events, solve_ivp's contract (:mod:`nonsmooth.events`). Their signs are
+        checked on every accepted integrator step of every arc (on ``SUBSTEPS``
+        parts of it), so no sign change between two steps is missed; each is
+        located by Brent's method on the arc's dense output (to a few ulp of ``t``:
+        the time is as accurate as the dense output, i.e. the tolerances). A
+        terminal event ends the run at its time with status ``"terminated"``
+        (a success) and a message naming it.
     throw : bool
         Raise :class:`~nonsmooth.SolverError` when the run stops early (Zeno,
         repelling surface, integrator failure); ``False`` returns the partial result.
@@ -578,8 +634,10 @@ def simulate_event(
     Returns
     -------
     SimulationResult
-        ``method="event"``; ``events`` lists the events; ``extras["dense"]`` is an
-        :class:`EventSolution` (``sol(t)``, ``sol.lam(t)``, ``sol.mode(t)``);
+        ``method="event"``; ``events`` lists the switching events, ``t_events`` and
+        ``x_events`` the user events; ``extras["dense"]`` is an
+        :class:`EventSolution` (``sol(t)``, ``sol.lam(t)``, ``sol.mode(t)``; what
+        ``res.sol(t)`` evaluates);
         ``extras["arcs"]`` the arcs, ``extras["breakpoints"]`` the law jumps found.
         ``residual`` is how far ``y`` violates its mode (``max(0, −y)`` for mode +1,
         ``max(0, y)`` for mode −1, ``|y|`` on sliding arcs); ``iterations`` and
@@ -620,7 +678,7 @@ def simulate_event(
         raise ProblemError(f"drift_rate must be a number >= 0, got {drift_rate!r}") from None
     if not (np.isfinite(drift_rate) and drift_rate >= 0):
         raise ProblemError(f"drift_rate must be a finite number >= 0, got {drift_rate}")
-    from . import check_t_span
+    from . import check_t_eval, check_t_span
 
     t0, t1 = check_t_span(t_span)
     bps = sorted(float(b) for b in as_vector(breakpoints, "breakpoints") if t0 < b < t1) if len(breakpoints) else []
@@ -629,21 +687,22 @@ def simulate_event(
     if not (isinstance(zeno_count, (int, np.integer)) and zeno_count > 0):
         raise ProblemError(f"zeno_count must be a positive integer, got {zeno_count!r}")
     zeno_interval = 1e-9 * (t1 - t0) if zeno_interval is None else positive(zeno_interval, "zeno_interval")
-    if t_eval is not None:
-        t_eval = as_vector(t_eval, "t_eval")
-        if np.any(np.diff(t_eval) < 0) or t_eval.size and (t_eval[0] < t0 or t_eval[-1] > t1):
-            raise ProblemError(f"t_eval must be sorted and inside t_span = ({t0}, {t1})")
+    t_eval = check_t_eval(t_eval, (t0, t1))
 
+    log = EventLog(normalise_events(events), n)
     model = _Model(system)
     runner = _Runner(model, (t0, t1), rtol, atol, integrator, max_step, drift_rate, bps,
-                     int(max_events), zeno_interval, int(zeno_count))
-    status, message = "success", ""
+                     int(max_events), zeno_interval, int(zeno_count), log,
+                     None if t_eval is not None else (t1 - t0) / DEFAULT_POINTS)
+    status, message = RunStatus.SUCCESS, ""
     try:
         runner.run(x0)
     except _Stop as stop:
-        status, message = stop.status, stop.message
+        status, message = RunStatus(stop.status), stop.message
+    if log.stopped_by is not None:
+        status, message = RunStatus.TERMINATED, log.stop_message()
     wall = time.perf_counter() - wall
-    if status != "success" and throw:
+    if status not in (RunStatus.SUCCESS, RunStatus.TERMINATED) and throw:
         raise SolverError(f"event-driven simulation stopped ({status}): {message} "
                           "(pass throw=False for the partial result)")
     return _result(model, runner, x0, t_eval, status, message, wall)
@@ -676,7 +735,7 @@ def _result(model, runner, x0, t_eval, status, message, wall) -> SimulationResul
     return SimulationResult(
         t=np.asarray(t, dtype=float), x=x, lam=lam.reshape(N, 1), y=y.reshape(N, 1), mode=mode.reshape(N, 1),
         residual=residual, iterations=np.zeros(N, dtype=int), newton_iterations=np.zeros(N, dtype=int),
-        ambiguous=np.zeros(N, dtype=bool), success=status == "success", status=status, message=message,
-        method="event", backend="", n_steps=runner.n_steps, wall_time=wall, events=tuple(runner.events),
-        extras=extras,
+        ambiguous=np.zeros(N, dtype=bool), success=status in (RunStatus.SUCCESS, RunStatus.TERMINATED),
+        status=status, message=message, method="event", backend="", n_steps=runner.n_steps, wall_time=wall,
+        events=tuple(runner.events), extras=extras, t_events=runner.log.t_events(), x_events=runner.log.x_events(),
     )
