@@ -87,7 +87,7 @@ def test_simulate_prints_summary_and_writes_npz_csv_png(capsys, tmp_path):
     assert code == 0
     table = np.loadtxt(csv, delimiter=",", skiprows=1)
     header = open(csv).readline().strip().split(",")
-    assert header[:4] == ["t", "x1", "x2", "x3"] and header[4] == "lam1"
+    assert header[:4] == ["t", "y1", "y2", "y3"] and header[4] == "lam[y1]"  # the states by the paper's names
     np.testing.assert_allclose(table[:, 1:4], ref.x)
 
 
