@@ -17,6 +17,12 @@ runs by default) is timed once more and reported on a separate row,
 ``compiled loop``: its time per step is a whole compiled step, not comparable
 with a backend's solve time in the numpy loop.
 
+Every backend runs with a time limit per one-step solve (``solve_time_limit``,
+default :data:`SOLVE_TIME_LIMIT`): native solvers that cannot stop themselves run
+in a worker process killed at the limit (:mod:`nonsmooth.backends._isolated`), so a
+solver that hangs on one step (HiGHS on a badly scaled box QP) ends its row with a
+``step_failed`` status naming the limit, and the table is still printed.
+
 Native solvers may print banners on the process's standard output (HiGHS
 does); while the backends run, file descriptor 1 is pointed at standard error
 (:func:`native_output_to_stderr`), so a table written to stdout stays clean.
@@ -38,6 +44,9 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from .errors import BackendNotAvailable, BackendRejected, NonsmoothError, ProblemError
+
+#: Default seconds allowed per one-step solve in a comparison.
+SOLVE_TIME_LIMIT = 10.0
 
 
 @dataclass(frozen=True)
@@ -326,7 +335,8 @@ def _run(prob, span, h, theta, backend, warmup, options, **extra):
 def compare_backends(problem, *, h: float, t_end: float | None = None, theta: float = 1.0,
                      backends: Sequence[str] | None = None, params: dict | None = None, reference: bool = True,
                      rtol: float = 1e-10, atol: float = 1e-12, warmup: bool = True, compiled: bool = True,
-                     progress: Callable[[int, int, str], None] | None = None, **options) -> Comparison:
+                     progress: Callable[[int, int, str], None] | None = None,
+                     solve_time_limit: float | None = SOLVE_TIME_LIMIT, **options) -> Comparison:
     """Run ``problem`` with every backend and tabulate cost and accuracy.
 
     Parameters
@@ -355,6 +365,10 @@ def compare_backends(problem, *, h: float, t_end: float | None = None, theta: fl
         ``compiled loop``, with ``loop = "compiled"``.
     progress : callable ``(i, n, backend)``, optional
         Called before each run.
+    solve_time_limit : float or None
+        Seconds allowed per one-step solve for every backend (its ``time_limit`` option);
+        a solve past it fails its run (the row's status says so) instead of hanging the
+        table. ``None``: no limit.
     **options
         Passed to :func:`nonsmooth.simulate` (e.g. ``save_every``).
 
@@ -368,8 +382,11 @@ def compare_backends(problem, *, h: float, t_end: float | None = None, theta: fl
         Unknown problem, parameter or option.
     """
     from . import backends as registry
-    from ._validate import check_t_span
+    from ._validate import check_t_span, positive
 
+    if solve_time_limit is not None:
+        solve_time_limit = positive(solve_time_limit, "solve_time_limit")
+    limit = {} if solve_time_limit is None else {"time_limit": solve_time_limit}
     prob = _problem(problem, params)
     t0, t1 = prob.t_span
     if t_end is not None:
@@ -397,7 +414,7 @@ def compare_backends(problem, *, h: float, t_end: float | None = None, theta: fl
                 raw.append((name, BackendRun(name, "not installed", message=msg), None))
                 continue
             try:
-                timer = _SolveTimer(registry.get_backend(name))
+                timer = _SolveTimer(registry.get_backend(name, **limit))
             except BackendNotAvailable as exc:
                 raw.append((name, BackendRun(name, "not installed", message=str(exc)), None))
                 continue

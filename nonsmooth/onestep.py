@@ -21,6 +21,19 @@ QP solvers become one-step backends. :func:`relay_to_lcp` is the reduction of a
 bounded box VI to an LCP of twice the size with unknowns ``(z − lb, μ)``::
 
     M_lcp = [[M, I], [−I, 0]],     q_lcp = [q + M lb ; ub − lb].
+
+**Uniqueness is a property of the problem, not of the backend.** When ``M`` is a
+P-matrix (every principal minor positive) the box VI has exactly one solution
+for every ``q`` and every box (:func:`is_p_matrix`; a positive definite symmetric
+part suffices, else the minors are checked up to :data:`P_TEST_MAX_SIZE`).
+Otherwise the problem may have several solutions (e.g. ``w = −z + q`` on
+``[−1, 1]``, up to three); the one-step layer
+(:class:`~nonsmooth.backends.base.Prepared`) then enumerates every solution when the
+enumeration is small (:func:`uniqueness_check`, at most
+:data:`ENUMERATION_MAX_BRANCHES` index sets), returns them all in
+``OneStepResult.solutions`` in one canonical order, flags ``ambiguous`` and picks
+``z`` by the documented mode policy (:mod:`nonsmooth.modes`) — the same answer
+whichever backend was asked for.
 """
 
 from __future__ import annotations
@@ -37,6 +50,12 @@ from .errors import ProblemError
 
 #: Default acceptance threshold on the scaled natural-map residual.
 DEFAULT_TOL = 1e-9
+#: Largest ``m`` whose principal minors :func:`is_p_matrix` checks (``2^m − 1`` determinants, ≈2 ms at 12).
+P_TEST_MAX_SIZE = 12
+#: Largest number of complementary index sets (``∏ branches per component``: 2 for an LCP component,
+#: 3 for a doubly bounded one) enumerated to decide uniqueness of a non-P problem: 3^8 ≈ 50 ms per solve
+#: (numpy, measured), 2^12 (an LCP of size 12) ≈ 11 ms.
+ENUMERATION_MAX_BRANCHES = 3 ** 8
 
 
 class Status(str, enum.Enum):
@@ -47,6 +66,7 @@ class Status(str, enum.Enum):
     INFEASIBLE = "infeasible"  #: the backend proved (or pivoting indicates) there is no solution
     MAX_ITERATIONS = "max_iterations"  #: iteration or pivot cap reached
     FAILED = "failed"  #: the backend raised, returned nothing, or returned non-finite values
+    TIME_LIMIT = "time_limit"  #: the solve was stopped at its ``time_limit`` (no answer in time)
 
     def __str__(self) -> str:  # pragma: no cover - cosmetic
         return self.value
@@ -122,6 +142,16 @@ class BoxVI:
         """Symmetric part positive semidefinite (monotone problem)."""
         return is_psd(self.M)
 
+    @cached_property
+    def is_p(self) -> bool | None:
+        """:func:`is_p_matrix` of ``M``: ``True`` means one solution for every ``q`` (``None``: not decided)."""
+        return is_p_matrix(self.M)
+
+    @cached_property
+    def branches(self) -> int:
+        """Number of complementary index sets an enumeration visits (see :func:`branch_count`)."""
+        return branch_count(self.lb, self.ub)
+
 
 def is_symmetric(M: np.ndarray, rtol: float = 1e-10) -> bool:
     """``‖M − Mᵀ‖_max ≤ rtol · max(1, ‖M‖_max)``."""
@@ -136,6 +166,70 @@ def is_psd(M: np.ndarray, rtol: float = 1e-10) -> bool:
     sym = 0.5 * (M + M.T)
     lam_min = float(np.linalg.eigvalsh(sym)[0])
     return lam_min >= -rtol * max(1.0, float(np.max(np.abs(M))))
+
+
+def is_p_matrix(M: np.ndarray, rtol: float = 1e-12) -> bool | None:
+    """Whether every principal minor of ``M`` is positive (a P-matrix).
+
+    Then ``w = Mz + q, −w ∈ N_[lb,ub](z)`` has exactly one solution for every ``q`` and every box.
+    A positive definite symmetric part proves it at once (one Cholesky factorization); otherwise the
+    ``2^m − 1`` principal minors are computed for ``m ≤`` :data:`P_TEST_MAX_SIZE`, each required to
+    exceed ``rtol · max(1, ‖M‖_max)^k`` (``k`` its order). Returns ``None`` for a larger ``M`` whose
+    symmetric part is not positive definite (undecided: the test costs ``2^m`` determinants).
+    """
+    m = M.shape[0]
+    if m == 0:
+        return True
+    if m <= 2:  # scalar arithmetic: the common small cases at a fraction of a numpy call
+        v = M.tolist()
+        scale = max(1.0, *(abs(x) for row in v for x in row))
+        if m == 1:
+            return bool(v[0][0] > rtol * scale)
+        (a, b), (c, d) = v
+        return bool(a > rtol * scale and d > rtol * scale and a * d - b * c > rtol * scale * scale)
+    try:
+        np.linalg.cholesky(M + M.T)  # a positive definite symmetric part: P
+        return True
+    except np.linalg.LinAlgError:
+        pass
+    scale = max(1.0, float(np.max(np.abs(M))))
+    if m > P_TEST_MAX_SIZE:
+        return None
+    from itertools import combinations
+
+    for k in range(1, m + 1):
+        idx = np.array(list(combinations(range(m), k)), dtype=np.intp)
+        minors = np.linalg.det(M[idx[:, :, None], idx[:, None, :]])
+        if not np.all(minors > rtol * scale ** k):
+            return False
+    return True
+
+
+def branch_count(lb: np.ndarray, ub: np.ndarray) -> int:
+    """``∏_i (1 + [lb_i finite] + [ub_i finite and ub_i ≠ lb_i])``: the index sets an enumeration visits."""
+    lb_f = np.isfinite(lb)
+    ub_f = np.isfinite(ub) & (ub != lb)
+    return int(np.prod(1 + lb_f.astype(np.int64) + ub_f.astype(np.int64), dtype=object))
+
+
+def uniqueness_check(problem: "BoxVI", max_branches: int = ENUMERATION_MAX_BRANCHES) -> str:
+    """How the one-step layer decides whether ``problem`` has one solution, from its ``M`` and bounds alone.
+
+    ``"p_matrix"``: ``M`` is a P-matrix, the solution is unique for every ``q``;
+    ``"enumerate"``: it is not (or not provably), and at most ``max_branches`` index sets
+    are enumerated per solve to find every solution;
+    ``"undecided"``: neither (too large to enumerate); the backend's one solution is used.
+    """
+    if problem.is_p:
+        return "p_matrix"
+    if problem.branches <= max_branches:
+        return "enumerate"
+    return "undecided"
+
+
+def canonical_order(solutions) -> list[np.ndarray]:
+    """Solutions sorted lexicographically (componentwise ascending): one order, whatever produced them."""
+    return sorted((np.asarray(s, dtype=float) for s in solutions), key=lambda s: tuple(s.tolist()))
 
 
 def natural_residual(M: np.ndarray, q: np.ndarray, lb: np.ndarray, ub: np.ndarray, z: np.ndarray) -> float:
@@ -188,9 +282,15 @@ class OneStepResult:
         Seconds spent in the backend call.
     message : str
     solutions : tuple of arrays
-        Every solution found, for backends that enumerate (``enum``); else ``(z,)``.
+        Every solution, in canonical order, when the problem is not a P-matrix problem and
+        small enough to enumerate (whatever the backend); else ``(z,)``.
     extras : dict
-        Raw backend output.
+        Raw backend output; ``extras["uniqueness"]`` says how uniqueness was decided
+        (:func:`uniqueness_check`).
+    unique : bool or None
+        ``True``: this is the only solution (P-matrix, or the enumeration found one);
+        ``False``: several solutions (``z`` is the mode policy's pick); ``None``: not decided
+        (not a P-matrix and too large to enumerate) or not solved.
     """
 
     z: np.ndarray
@@ -203,10 +303,16 @@ class OneStepResult:
     message: str = ""
     solutions: tuple = ()
     extras: dict[str, Any] = field(default_factory=dict)
+    unique: bool | None = None
 
     @property
     def success(self) -> bool:
         return self.status is Status.SOLVED
+
+    @property
+    def ambiguous(self) -> bool:
+        """Several solutions: ``z`` was chosen by the mode policy (:mod:`nonsmooth.modes`)."""
+        return self.unique is False
 
     @classmethod
     def _build(cls, **fields) -> "OneStepResult":

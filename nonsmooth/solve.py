@@ -10,7 +10,14 @@ from .backends import get_backend
 from .onestep import DEFAULT_TOL, BoxVI, OneStepResult
 
 
-def solve_relay(M, q, lb, ub, backend: str = "auto", *, tol: float = DEFAULT_TOL, **options) -> OneStepResult:
+def _backend(backend, time_limit, options):
+    if time_limit is not None:
+        options = {**options, "time_limit": time_limit}
+    return get_backend(backend, **options)
+
+
+def solve_relay(M, q, lb, ub, backend: str = "auto", *, tol: float = DEFAULT_TOL, time_limit: float | None = None,
+                **options) -> OneStepResult:
     """Solve the box VI ``w = Mz + q, −w ∈ N_[lb,ub](z)``.
 
     Parameters
@@ -21,6 +28,10 @@ def solve_relay(M, q, lb, ub, backend: str = "auto", *, tol: float = DEFAULT_TOL
         A name from :func:`nonsmooth.backends.available` or ``"auto"``.
     tol : float
         Acceptance threshold on the scaled natural residual.
+    time_limit : float, optional
+        Seconds allowed for the solve (every backend; native solvers that cannot stop
+        themselves run in a worker process killed at the limit). Past it the result's
+        status is ``Status.TIME_LIMIT`` (no answer), never a hang.
     **options
         Options of the chosen backend (a misspelt option is an error).
 
@@ -32,11 +43,12 @@ def solve_relay(M, q, lb, ub, backend: str = "auto", *, tol: float = DEFAULT_TOL
     (True, 0.5)
     """
     problem = BoxVI.from_arrays(M, q, lb, ub)
-    return get_backend(backend, **options).solve(problem, tol=tol)
+    return _backend(backend, time_limit, options).solve(problem, tol=tol)
 
 
-def solve_lcp(M, q, backend: str = "auto", *, tol: float = DEFAULT_TOL, **options) -> OneStepResult:
-    """Solve the LCP ``z ≥ 0, w = Mz + q ≥ 0, zᵀw = 0``.
+def solve_lcp(M, q, backend: str = "auto", *, tol: float = DEFAULT_TOL, time_limit: float | None = None,
+              **options) -> OneStepResult:
+    """Solve the LCP ``z ≥ 0, w = Mz + q ≥ 0, zᵀw = 0`` (``tol``, ``time_limit``, options: as :func:`solve_relay`).
 
     Examples
     --------
@@ -45,4 +57,4 @@ def solve_lcp(M, q, backend: str = "auto", *, tol: float = DEFAULT_TOL, **option
     >>> r.z.round(12).tolist()
     [0.0, 1.0, 3.0]
     """
-    return get_backend(backend, **options).solve(BoxVI.lcp(M, q), tol=tol)
+    return _backend(backend, time_limit, options).solve(BoxVI.lcp(M, q), tol=tol)

@@ -29,9 +29,15 @@ Reference rows call the compiled solvers directly, without any wrapper, in the s
 previous solve, the ``osqp`` backend's tolerances) and ``lemke kernel`` (the numba kernel of
 ``nonsmooth.backends.lemke``, box reduction precomputed), so the cost of our wrapper is visible.
 
+``--isolation`` measures instead what running a native solver in the worker process of
+:mod:`nonsmooth.backends._isolated` costs (``time_limit=`` set): the prepared solve in-process
+versus isolated (median µs, the same problems), the worker's start (interpreter, imports)
+and the recovery after a solve is killed at its limit.
+
 Usage::
 
     .venv/bin/python scripts/bench_onestep.py [--quick] [--sizes 1,3,10,30] [--backends a,b] [--out FILE.md]
+    .venv/bin/python scripts/bench_onestep.py --isolation [--backends qpsolvers:daqp,proxsuite] [--sizes 1,3,10]
 """
 
 from __future__ import annotations
@@ -344,7 +350,10 @@ def main(argv=None) -> int:
     p.add_argument("--min-time", type=float, default=0.25, help="seconds of timed calls per cell and mode")
     p.add_argument("--cell-timeout", type=float, default=60.0, help="seconds per cell before it is abandoned")
     p.add_argument("--out", default="", help="also write the markdown to this file")
+    p.add_argument("--isolation", action="store_true", help="measure the worker-process isolation instead")
     args = p.parse_args(argv)
+    if args.isolation:
+        return isolation(args)
 
     from nonsmooth.backends import available
 
@@ -386,6 +395,57 @@ def main(argv=None) -> int:
     out.append("\n## Key ratios (median µs)\n")
     out.extend(ratios(results, sizes))
     out.append(f"\nTotal benchmark time {time.perf_counter() - t_start:.0f} s.")
+    text = "\n".join(out) + "\n"
+    print(text)
+    if args.out:
+        Path(args.out).write_text(text)
+    return 0
+
+
+def isolation(args) -> int:
+    """In-process versus isolated prepared solves, worker start and kill-and-replace (see the docstring)."""
+    import statistics
+
+    from nonsmooth.backends import _isolated, available, get_backend
+
+    names = [n for n in args.backends.split(",") if n] or [
+        n for n in ("qpsolvers:daqp", "proxsuite", "qpsolvers:highs", "qpsolvers:osqp") if n in available()]
+    sizes = [int(s) for s in args.sizes.split(",") if s] if args.sizes != "1,3,10,30" else [1, 3, 10]
+    calls = 50 if args.quick else 400
+    out = ["# Worker-process isolation of native solvers (time_limit set)\n", f"Machine: {machine_text()}.\n",
+           f"Prepared solves of the `box` class, K = {K} q's cycled, {calls} calls, median µs per solve.\n",
+           "| backend | m | in-process µs | isolated µs | overhead µs |", "|---|---:|---:|---:|---:|"]
+
+    def median_us(prepared, qs):
+        for q in qs:
+            prepared.solve(q)
+        times = []
+        for i in range(calls):
+            t = time.perf_counter_ns()
+            prepared.solve(qs[i % len(qs)])
+            times.append(time.perf_counter_ns() - t)
+        return statistics.median(times) / 1e3
+
+    w = _isolated.worker()
+    t = time.perf_counter()
+    w.ensure(_isolated.backend_spec(get_backend(names[0])))
+    start = time.perf_counter() - t
+    for name in names:
+        for m in sizes:
+            M, lb, ub, qs = make_problem("box", m)
+            local = median_us(get_backend(name).prepare(M, lb, ub), qs)
+            remote = median_us(get_backend(name, time_limit=10.0).prepare(M, lb, ub), qs)
+            out.append(f"| {name} | {m} | {local:.1f} | {remote:.1f} | {remote - local:.1f} |")
+            print(out[-1], file=sys.stderr, flush=True)
+    out.append(f"\nWorker start (interpreter + `{names[0]}`'s imports): {start:.2f} s.")
+    M, lb, ub, qs = make_problem("box", 3)
+    prepared = get_backend(names[0], time_limit=10.0).prepare(M, lb, ub)
+    prepared.solve(qs[0])
+    w.kill()  # what a timeout does
+    t = time.perf_counter()
+    prepared.solve(qs[1])
+    out.append(f"Solve after the worker was killed (start, import, prepare again, solve): "
+               f"{time.perf_counter() - t:.2f} s.")
     text = "\n".join(out) + "\n"
     print(text)
     if args.out:

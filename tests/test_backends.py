@@ -14,6 +14,7 @@ import pytest
 from nonsmooth import BackendNotAvailable, BackendRejected, ProblemError, Status
 from nonsmooth.backends import QPSOLVERS_PREFIX, all_names, get_backend
 from nonsmooth.backends.checks import check_backend
+from nonsmooth.onestep import uniqueness_check
 
 from onestep_cases import CASES, KNOWN_FAILURES
 
@@ -45,6 +46,8 @@ def _params():
     for name in backend_names():
         for case in CASES:
             reason = KNOWN_FAILURES.get((name, case.name))
+            if reason and uniqueness_check(case.problem()) == "enumerate":
+                reason = None  # not a P-matrix, small: the one-step layer enumerates it, whatever the backend
             marks = [pytest.mark.xfail(strict=True, reason=reason)] if reason else []
             yield pytest.param(name, case, id=f"{name}-{case.name}", marks=marks)
 
@@ -54,11 +57,13 @@ def test_backend_on_case(name, case):
     backend = make_backend(name)
     problem = case.problem()
     reason = backend.rejection(problem)
-    if reason is not None:
+    if reason is not None and uniqueness_check(problem) != "enumerate":
         with pytest.raises(BackendRejected, match="Backends that can"):
             backend.solve(problem)
         return
     result = backend.solve(problem)
+    if reason is not None:  # possibly several solutions, small: decided by the enumeration, whatever the backend
+        assert result.backend == "enum", result
     if not case.feasible:
         assert not result.success and result.status is not Status.SOLVED
         assert result.status in (Status.INFEASIBLE, Status.MAX_ITERATIONS, Status.FAILED, Status.INACCURATE)
@@ -101,11 +106,18 @@ def test_enum_refuses_large_problems_suggesting_lemke():
 
 
 def test_lemke_secondary_ray_is_not_a_solution():
+    from nonsmooth.backends.lemke import SECONDARY_RAY, lemke_kernel
+
     from onestep_cases import BY_NAME
 
-    result = get_backend("lemke").solve(BY_NAME["lcp_CPS_3"].problem())
-    assert result.status is Status.INFEASIBLE and result.message == "secondary ray (no solution found)"
-    assert np.all(np.isnan(result.z))
+    problem = BY_NAME["lcp_CPS_3"].problem()
+    z, code, _ = lemke_kernel(problem.M, problem.q, 100)
+    assert code == SECONDARY_RAY
+    # the bimatrix game is not a P-matrix problem: the one-step layer enumerates its 3 solutions and says
+    # what lemke answered
+    result = get_backend("lemke").solve(problem)
+    assert result.success and len(result.solutions) == 3 and result.unique is False
+    assert result.message == "lemke: infeasible secondary ray (no solution found)"
 
 
 def test_lemke_pivot_cap_is_reported():
@@ -140,8 +152,10 @@ def test_pure_numpy_path_gives_the_compiled_answers(name):
 def test_pgs_rejects_a_nonpositive_diagonal():
     from nonsmooth import BoxVI
 
+    M = np.eye(13)
+    M[1, 1] = 0.0  # m = 13: not a P-matrix and too large to enumerate, so the rejection stands
     with pytest.raises(BackendRejected, match=r"diagonal.*M\[1, 1\] = 0.0"):
-        get_backend("pgs").solve(BoxVI.lcp([[1.0, 0.0], [0.0, 0.0]], [1.0, 1.0]))
+        get_backend("pgs").solve(BoxVI.lcp(M, np.ones(13)))
 
 
 @pytest.mark.parametrize("merit", ["fischer_burmeister", "min"])
@@ -205,3 +219,78 @@ def test_enumerate_solutions_with_a_static_interval():
     assert sorted(s.tolist() for s in sols) == [[1.0, -0.5], [1.5, -0.5]]
     assert [s.tolist() for s in enumerate_solutions(np.eye(2), [-1.5, 0.5], [-1, -1], [1, 1])] == [[1.0, -0.5]]
     assert enumerate_solutions(np.zeros((1, 1)), [-1.0], [0.0], [np.inf]) == []  # infeasible LCP
+
+
+# -- uniqueness is decided from the step problem, not by the backend (issue 14) --------------------------------
+
+NONUNIQUE_BACKENDS = ["closed_form", "lemke", "enum", "newton", "osqp", "daqp", "pgs"]
+
+
+def _nonunique_system(m: int = 1):
+    from nonsmooth.laws import Sign
+    from nonsmooth.systems import LinearSystem
+
+    # y = x + 2λ, λ ∈ Sign(y): the step's M = −(h/(1+h) + 2)... is negative, up to three solutions per step
+    return LinearSystem(A=-np.eye(m), B=-np.eye(m), C=np.eye(m), law=Sign(), D=2.0 * np.eye(m))
+
+
+@pytest.mark.parametrize("m", [1, 2])
+def test_nonunique_steps_give_the_same_trajectory_whatever_the_backend(m):
+    import nonsmooth
+
+    system = _nonunique_system(m)
+    x0 = np.linspace(1.0, 0.5, m)
+    runs = {}
+    for name in NONUNIQUE_BACKENDS if m == 1 else [n for n in NONUNIQUE_BACKENDS if n != "closed_form"]:
+        try:
+            get_backend(name)
+        except BackendNotAvailable:
+            continue
+        runs[name] = nonsmooth.simulate(system, x0, (0.0, 1.0), h=0.1, backend=name, compiled=False)
+    runs["auto"] = nonsmooth.simulate(system, x0, (0.0, 1.0), h=0.1, compiled=False)
+    if m == 1:  # the compiled loop's scalar step enumerates its branches itself (m > 1: Lemke only, see issue 14)
+        runs["compiled"] = nonsmooth.simulate(system, x0, (0.0, 1.0), h=0.1)
+    assert {"lemke", "enum", "osqp"} <= set(runs)
+    ref = runs["enum"]
+    assert ref.success and ref.ambiguous.any()
+    for name, res in runs.items():
+        assert res.success, (name, res.message)
+        np.testing.assert_allclose(res.x, ref.x, rtol=0, atol=1e-12, err_msg=name)
+        np.testing.assert_allclose(res.lam, ref.lam, rtol=0, atol=1e-12, err_msg=name)
+        np.testing.assert_array_equal(res.ambiguous, ref.ambiguous, err_msg=name)
+
+
+@pytest.mark.parametrize("name", NONUNIQUE_BACKENDS)
+def test_a_nonunique_problem_is_enumerated_and_flagged_by_every_backend(name):
+    import nonsmooth
+
+    try:
+        get_backend(name)
+    except BackendNotAvailable as exc:
+        pytest.skip(str(exc))
+    r = nonsmooth.solve_relay([[-1.0]], [0.3], -1.0, 1.0, backend=name)  # z = -1, 0.3, 1 all solve it
+    assert r.success and r.unique is False and r.ambiguous
+    assert [float(s[0]) for s in r.solutions] == [-1.0, 0.3, 1.0]
+    assert float(r.z[0]) == 0.3  # the mode policy on a first solve: the most interior solution
+    assert r.extras["uniqueness"] == "enumerate"
+
+
+def test_a_p_matrix_problem_is_unique_without_enumeration():
+    import nonsmooth
+
+    r = nonsmooth.solve_lcp([[2.0, 1.0], [-1.0, 2.0]], [-1.0, 1.0], backend="lemke")
+    assert r.success and r.unique is True and not r.ambiguous and "uniqueness" not in r.extras
+    assert len(r.solutions) == 1
+
+
+def test_p_matrix_test():
+    from nonsmooth.onestep import is_p_matrix
+
+    assert is_p_matrix(np.array([[1.0, 4.0], [0.0, 1.0]]))  # indefinite symmetric part, still P
+    assert not is_p_matrix(np.array([[1.0, 0.0], [0.0, 0.0]]))
+    assert not is_p_matrix(np.array([[0.0, 1.0], [-1.0, 0.0]]))  # skew: monotone but not P
+    assert not is_p_matrix(np.array([[1.0, 2.0], [2.0, 1.0]]))  # positive minors of order 1, det < 0
+    assert is_p_matrix(np.eye(20))  # PD symmetric part decides any size
+    A = -np.eye(13)
+    A[0, 0] = 1.0
+    assert is_p_matrix(A) is None  # too large for the minors

@@ -298,3 +298,104 @@ def test_all_components_free_is_the_linear_system(name):
     r = backend.solve(BoxVI.from_arrays(M, q, -np.inf, np.inf))
     assert r.success, r.message
     np.testing.assert_allclose(r.z, np.linalg.solve(M, -q), atol=Z_TOL.get(name, 1e-8) * 10)
+
+
+# -- time limits: native solvers that cannot stop themselves run in a worker process (issue 14) ----------------
+
+#: HiGHS' QP solver (through qpsolvers) loops for minutes on this badly scaled SPD box QP, ignoring Ctrl-C.
+HIGHS_HANG = (np.array([[0.014589075512552858, 1.312413740671799e-05],
+                        [1.3124137406717992e-05, 2.152558109785554e-05]]),
+              np.array([-119.95709163647614, -6.2750439893617325e-06]))
+
+
+def _highs_or_skip():
+    pytest.importorskip("highspy")
+    if "qpsolvers:highs" not in available():
+        pytest.skip("qpsolvers:highs is not installed here")
+
+
+def test_a_hanging_native_solver_stops_at_its_time_limit():
+    import time
+
+    import nonsmooth
+
+    _highs_or_skip()
+    M, q = HIGHS_HANG
+    t = time.perf_counter()
+    r = nonsmooth.solve_relay(M, q, -1.0, 1.0, backend="qpsolvers:highs", time_limit=0.5)
+    assert time.perf_counter() - t < 8.0
+    assert r.status is Status.TIME_LIMIT and not r.success and "time_limit = 0.5 s" in r.message
+    # the worker was replaced: the next isolated solve works, and lemke solves the hanging problem at once
+    ok = nonsmooth.solve_relay([[2.0, 0.0], [0.0, 1.0]], [1.0, -3.0], -1.0, 1.0, backend="qpsolvers:highs",
+                               time_limit=5.0)
+    assert ok.success and np.allclose(ok.z, [-0.5, 1.0])
+    assert nonsmooth.solve_relay(M, q, -1.0, 1.0, backend="lemke", time_limit=0.5).success
+
+
+def test_isolated_prepared_solves_match_in_process_ones():
+    backend_or_skip("proxsuite")
+    M = np.array([[4.0, 1.0, 0.0], [1.0, 3.0, 1.0], [0.0, 1.0, 2.0]])
+    local = get_backend("proxsuite").prepare(M, -1.0, 1.0)
+    remote = get_backend("proxsuite", time_limit=5.0).prepare(M, -1.0, 1.0)
+    assert remote._remote is not None and local._remote is None
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        q = 3 * rng.standard_normal(3)
+        a, b = local.solve(q), remote.solve(q)
+        assert a.success and b.success and np.allclose(a.z, b.z, atol=1e-8)
+
+
+def test_a_crashing_worker_is_a_failed_solve_not_a_crash():
+    from nonsmooth.backends import _isolated
+
+    backend_or_skip("proxsuite")
+    prepared = get_backend("proxsuite", time_limit=5.0).prepare(np.eye(2), -1.0, 1.0)
+    assert prepared.solve(np.array([0.5, -3.0])).success
+    _isolated.worker().proc.kill()  # as a segfault in the solver would
+    _isolated.worker().proc.wait()
+    again = prepared.solve(np.array([0.5, -3.0]))  # a fresh worker, the problem prepared again
+    assert again.success and np.allclose(again.z, [-0.5, 1.0])
+
+
+@pytest.mark.parametrize("name", ["lemke", "enum", "newton", "closed_form", "auto", "osqp", "daqp", "proxsuite"])
+def test_every_backend_takes_a_time_limit(name):
+    import nonsmooth
+
+    if name in OWN:
+        backend_or_skip(name)
+    r = nonsmooth.solve_relay([[2.0]], [-1.0], -1.0, 1.0, backend=name, time_limit=5.0)
+    assert r.success and float(r.z[0]) == pytest.approx(0.5)
+    for bad in ((-1.0, float("nan"), "soon") if name in ("osqp", "daqp") else (0, -1.0, float("nan"), "soon")):
+        with pytest.raises(ProblemError, match="time_limit"):
+            nonsmooth.solve_relay([[2.0]], [-1.0], -1.0, 1.0, backend=name, time_limit=bad)
+
+
+def test_enumeration_stops_at_its_time_limit():
+    import nonsmooth
+
+    rng = np.random.default_rng(1)
+    M = -np.eye(11) + 0.1 * rng.standard_normal((11, 11))  # 3^11 index sets: seconds of work
+    r = nonsmooth.solve_relay(M, rng.standard_normal(11), -1.0, 1.0, backend="enum", time_limit=0.01)
+    assert r.status is Status.TIME_LIMIT and "time_limit" in r.message
+
+
+def test_compare_finishes_when_a_backend_hangs():
+    import time
+
+    from nonsmooth.compare import compare_backends
+    from nonsmooth.laws import Sign
+    from nonsmooth.registry import Problem
+    from nonsmooth.systems import LinearSystem
+
+    _highs_or_skip()
+    M, q = HIGHS_HANG
+    # every step's box VI is (M, q) on [-1, 1]^2: a relay (s = -1) with W = -M and y = e = -q
+    system = LinearSystem(A=-np.eye(2), B=np.zeros((2, 2)), C=np.zeros((2, 2)), D=-M, e=-q, law=Sign())
+    problem = Problem("highs_hang", system, np.zeros(2), (0.0, 0.3), {}, "", "")
+    t = time.perf_counter()
+    table = compare_backends(problem, h=0.1, backends=["qpsolvers:highs", "lemke"], reference=False,
+                             compiled=False, warmup=False, solve_time_limit=0.5)
+    assert time.perf_counter() - t < 15.0
+    rows = {r.backend: r for r in table.runs}
+    assert rows["lemke"].ok
+    assert not rows["qpsolvers:highs"].ok and "time_limit" in rows["qpsolvers:highs"].message

@@ -54,5 +54,5 @@ class AutoBackend(Backend):
         if name not in cache:
             from . import get_backend
 
-            cache[name] = get_backend(name)
+            cache[name] = get_backend(name, **({} if self.time_limit is None else {"time_limit": self.time_limit}))
         return cache[name]

@@ -15,6 +15,23 @@ Everything else is done here, once for all backends: option checking, capability
 checks, timing, wrapping foreign exceptions, recomputing ``w`` and the natural
 residual, and the final status (a backend that claims success with a large
 residual is reported ``inaccurate``; a failing backend is never trusted).
+
+**Uniqueness and the mode policy** (:func:`~nonsmooth.onestep.uniqueness_check`,
+decided once per prepared ``M`` and bounds): a P-matrix problem has one solution
+and the backend's answer is it (``unique=True``). Any other problem small enough is
+enumerated at every solve (:func:`~nonsmooth.backends.enumeration.enumerate_solutions`):
+every solution goes to ``solutions`` in canonical order, ``z`` is the mode policy's
+pick (:func:`nonsmooth.methods.kernels.select`, against the previous solve of the
+same prepared problem, or the warm start), ``unique`` says whether there were
+several — the same for every backend. A backend whose capabilities exclude such a
+problem is not called: the enumeration alone decides (the result's ``backend`` is
+``"enum"``). Larger non-P problems are undecided (``unique=None``).
+
+**Time limit.** Every backend takes ``time_limit=`` (seconds per solve; ``None``: no
+limit). Backends that iterate in Python stop at it (``Status.TIME_LIMIT``); native
+solvers with their own limit get it passed (osqp, daqp); native solvers that cannot
+stop themselves (``isolate = True``: qpsolvers, proxsuite) run in a worker process
+that is killed at the limit (:mod:`nonsmooth.backends._isolated`).
 """
 
 from __future__ import annotations
@@ -27,8 +44,12 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from .._validate import positive
 from ..errors import BackendNotAvailable, BackendRejected, ProblemError
-from ..onestep import DEFAULT_TOL, BoxVI, OneStepResult, Status
+from ..onestep import DEFAULT_TOL, BoxVI, OneStepResult, Status, canonical_order, uniqueness_check
+
+#: Branch tolerance of the uniqueness enumeration (:func:`~nonsmooth.backends.enumeration.enumerate_solutions`).
+ENUMERATION_TOL = 1e-10
 
 
 @dataclass(frozen=True)
@@ -104,10 +125,26 @@ class Backend:
     install_hint: ClassVar[str] = ""
     capabilities: ClassVar[Capabilities] = Capabilities()
     Options: ClassVar[type] = NoOptions
+    #: Native code that can neither stop at a time limit nor be interrupted: with ``time_limit``
+    #: set, ``_prepare``/``_solve`` run in a worker process killed at the limit.
+    isolate: ClassVar[bool] = False
 
     def __init__(self, **options: Any) -> None:
         self.ensure_available()
+        native = "time_limit" in {f.name for f in dataclasses.fields(self.Options)}
+        limit = options.get("time_limit") if native else options.pop("time_limit", None)
         self.options = self._make_options(options)
+        if native:  # the solver's own option (0: none), validated by its Options
+            limit = float(getattr(self.options, "time_limit") or 0.0) or None
+        elif limit is not None:
+            limit = positive(limit, "time_limit")
+        #: Seconds allowed per solve (``None``: no limit).
+        self.time_limit: float | None = limit
+        self._deadline: float | None = None
+
+    def time_is_up(self) -> bool:
+        """Whether the current solve passed its ``time_limit`` (for backends that iterate in Python)."""
+        return self._deadline is not None and time.perf_counter() > self._deadline
 
     # -- public bookkeeping ---------------------------------------------------------
 
@@ -192,30 +229,54 @@ class Prepared:
     """A backend set up for fixed ``M, lb, ub``; :meth:`solve` takes a new ``q``.
 
     With ``warm_start`` the previous solution is passed to the backend as a
-    starting point (backends that cannot use it ignore it).
+    starting point (backends that cannot use it ignore it). ``uniqueness`` is how
+    uniqueness is decided for this ``M`` and these bounds (see the module docstring).
     """
 
     def __init__(self, backend: Backend, problem: BoxVI, *, tol: float, warm_start: bool) -> None:
-        backend.check(problem)
-        self.backend = backend
         c = np.ascontiguousarray
-        self.problem = problem = BoxVI(c(problem.M, dtype=float), c(problem.q, dtype=float), c(problem.lb, dtype=float),
-                                       c(problem.ub, dtype=float))
+        problem = BoxVI(c(problem.M, dtype=float), c(problem.q, dtype=float), c(problem.lb, dtype=float),
+                        c(problem.ub, dtype=float))
+        #: ``"p_matrix"``, ``"enumerate"`` or ``"undecided"`` (:func:`~nonsmooth.onestep.uniqueness_check`).
+        self.uniqueness = uniqueness_check(problem)
+        #: The backend cannot take this problem but the enumeration decides it alone.
+        rejected = backend.rejection(problem) is not None
+        self.by_enumeration = rejected and self.uniqueness == "enumerate"
+        if rejected and not self.by_enumeration:
+            backend.check(problem)  # raises, naming the backends that can
+        self.backend = backend
+        self.problem = problem
         self.tol = float(tol)
         self.warm_start = warm_start
         self._last_z: np.ndarray | None = None
+        self._last_mode: np.ndarray | None = None
+        self._remote = None
         #: Merged into every result's ``extras`` (e.g. why ``auto`` picked this backend).
         self.notes: dict[str, Any] = {}
+        if self.uniqueness != "p_matrix":
+            self.notes["uniqueness"] = self.uniqueness
         t0 = time.perf_counter()
         try:
-            self.state = backend._prepare(problem)
-        except Exception as exc:  # a foreign setup error: report it with the backend's name
-            raise BackendRejected(f"backend {backend.name!r} failed to set up the problem: {exc}") from exc
+            if self.by_enumeration:
+                self.state = None
+            elif backend.isolate and backend.time_limit is not None and _isolation_supported():
+                from ._isolated import RemotePrepared
+
+                self.state = None
+                self._remote = RemotePrepared(backend, problem, backend.time_limit)
+            else:
+                self.state = backend._prepare(problem)
+        except Exception as exc:  # a foreign setup error (or a set-up past the time limit): with the backend's name
+            what = ("did not set up the problem within time_limit = "
+                    f"{backend.time_limit:g} s" if type(exc).__name__ == "TimeLimitReached" else
+                    f"failed to set up the problem: {exc}")
+            raise BackendRejected(f"backend {backend.name!r} {what}") from exc
         self.setup_time = time.perf_counter() - t0
+        self._plain = self.uniqueness != "enumerate" and self._remote is None and backend.time_limit is None
 
     @property
     def name(self) -> str:
-        return self.backend.name
+        return "enum" if self.by_enumeration else self.backend.name
 
     def solve(self, q, z0=None) -> OneStepResult:
         """Solve for ``q``; the result's status and residual are computed here."""
@@ -224,17 +285,90 @@ class Prepared:
         if q.shape != p.q.shape:
             raise ProblemError(f"q must have length {p.size}, got shape {q.shape}")
         problem = p.with_q(q)
+        given_z0 = z0
         if z0 is None and self.warm_start:
             z0 = self._last_z
         t0 = time.perf_counter()
-        try:
-            raw = self.backend._solve(self.state, problem, z0)
-        except Exception as exc:  # never let a backend's own exception type escape
-            raw = RawSolution(None, Status.FAILED, message=f"{type(exc).__name__}: {exc}")
-        elapsed = time.perf_counter() - t0
-        return self._verify(raw, problem, elapsed)
+        if self._plain:  # the common case, kept lean: a P-matrix problem, in-process, no time limit
+            try:
+                raw = self.backend._solve(self.state, problem, z0)
+            except Exception as exc:  # never let a backend's own exception type escape
+                raw = RawSolution(None, Status.FAILED, message=f"{type(exc).__name__}: {exc}")
+            return self._verify(raw, problem, time.perf_counter() - t0)
+        raw = None if self.by_enumeration else self._call(problem, z0, t0)
+        if self.uniqueness == "enumerate":
+            return self._decide(raw, problem, given_z0, t0)
+        return self._verify(raw, problem, time.perf_counter() - t0)
 
-    def _verify(self, raw: RawSolution, problem: BoxVI, elapsed: float) -> OneStepResult:
+    def _call(self, problem: BoxVI, z0, t0: float) -> RawSolution:
+        """The backend's own answer (never an exception), within its time limit."""
+        backend = self.backend
+        limit = backend.time_limit
+        try:
+            if self._remote is not None:
+                z, status, iterations, message, solutions, extras = self._remote.solve(problem.q, z0)
+                return RawSolution(z, status, iterations, message, solutions, extras)
+            backend._deadline = None if limit is None else t0 + limit
+            raw = backend._solve(self.state, problem, z0)
+        except Exception as exc:  # never let a backend's own exception type escape
+            if type(exc).__name__ == "TimeLimitReached":
+                return RawSolution(None, Status.TIME_LIMIT, message=f"no answer within time_limit = {limit:g} s "
+                                                                    f"(the solver's worker process was stopped)")
+            return RawSolution(None, Status.FAILED, message=f"{type(exc).__name__}: {exc}")
+        finally:
+            backend._deadline = None
+        if limit is not None and raw.status is not Status.SOLVED and time.perf_counter() - t0 > limit:
+            raw.status = Status.TIME_LIMIT
+            raw.message = f"stopped at time_limit = {limit:g} s" + (f" ({raw.message})" if raw.message else "")
+        return raw
+
+    def _decide(self, raw: RawSolution | None, problem: BoxVI, given_z0, t0: float) -> OneStepResult:
+        """A problem that may have several solutions: every solution, and the mode policy's pick."""
+        from .enumeration import enumerate_solutions
+
+        M, q = problem.M, problem.q
+        sols = enumerate_solutions(M, q, problem.lb, problem.ub, tol=ENUMERATION_TOL)
+        if raw is not None and raw.z is not None:  # a verified backend answer the enumeration missed (rounding)
+            zb = np.ascontiguousarray(raw.z, dtype=float).reshape(-1)
+            if zb.shape[0] == problem.size and _residual(M, q, problem.lb, problem.ub, zb, np.empty(problem.size)) \
+                    <= self.tol and not any(np.abs(zb - s).max() <= 1e-9 * (1.0 + np.abs(s).max()) for s in sols):
+                sols.append(zb)
+        if not sols:
+            if raw is None:
+                raw = RawSolution(None, Status.INFEASIBLE, message="no complementary index set gives a solution")
+            return self._verify(raw, problem, time.perf_counter() - t0, unique=None)
+        Z = np.ascontiguousarray(canonical_order(sols))
+        pick = 0
+        if Z.shape[0] > 1:
+            from ..methods import kernels
+
+            m = problem.size
+            if given_z0 is None and self.warm_start and self._last_z is not None:
+                prev_z, prev_mode, first = self._last_z, self._last_mode, False
+            elif given_z0 is not None:
+                prev_z = np.ascontiguousarray(given_z0, dtype=float).reshape(m)
+                prev_mode = np.empty(m, dtype=np.int8)
+                kernels.modes_of(M, q, prev_z, prev_mode)
+                first = False
+            else:
+                prev_z, prev_mode, first = np.zeros(m), np.zeros(m, dtype=np.int8), True
+            pick = int(kernels.select(Z, Z.shape[0], M, q, prev_mode, prev_z, first))
+        note = "" if raw is None or raw.status is Status.SOLVED else f"{self.backend.name}: {raw.status.value} " \
+                                                                      f"{raw.message}".strip()
+        decided = RawSolution(
+            Z[pick].copy(), Status.SOLVED, iterations=raw.iterations if raw is not None else Z.shape[0],
+            message=note, solutions=tuple(Z), extras=dict(raw.extras) if raw is not None else {})
+        result = self._verify(decided, problem, time.perf_counter() - t0, unique=Z.shape[0] == 1)
+        if result.success:
+            from ..methods import kernels
+
+            mode = np.empty(problem.size, dtype=np.int8)
+            kernels.modes_of(M, q, result.z, mode)
+            self._last_mode = mode
+        return result
+
+    def _verify(self, raw: RawSolution | None, problem: BoxVI, elapsed: float, unique: bool | None = True
+                ) -> OneStepResult:
         m = problem.q.shape[0]
         z = raw.z
         if z is not None:
@@ -258,11 +392,20 @@ class Prepared:
         else:
             status = raw.status
         solutions = raw.solutions if raw.solutions else ((z,) if status is Status.SOLVED else ())
+        if self.uniqueness == "undecided" or status is not Status.SOLVED:
+            unique = None
         return OneStepResult._build(
             z=z, w=w, status=status, residual=residual, iterations=int(raw.iterations),
-            backend=self.backend.name, solve_time=elapsed, message=raw.message,
+            backend=self.name, solve_time=elapsed, message=raw.message,
             solutions=tuple(solutions), extras={**self.notes, **raw.extras} if self.notes else raw.extras,
+            unique=unique,
         )
+
+
+def _isolation_supported() -> bool:
+    from ._isolated import SUPPORTED
+
+    return SUPPORTED
 
 
 def _residual(M, q, lb, ub, z, w) -> float:

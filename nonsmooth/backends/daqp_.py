@@ -84,8 +84,10 @@ class DAQPOptions:
             positive(getattr(self, name), name)
         if not np.isfinite(float(self.eps_prox)):
             raise ProblemError(f"eps_prox must be finite, got {self.eps_prox!r}")
-        if not float(self.time_limit) >= 0.0:
-            raise ProblemError(f"time_limit must be >= 0, got {self.time_limit!r}")
+        if self.time_limit is None:  # as for every backend: no limit
+            object.__setattr__(self, "time_limit", 0.0)
+        elif self.time_limit != 0:  # 0: no limit
+            positive(self.time_limit, "time_limit")
         if (not isinstance(self.iter_limit, (int, np.integer)) or isinstance(self.iter_limit, bool)
                 or self.iter_limit < 1):
             raise ProblemError(f"iter_limit must be an integer >= 1, got {self.iter_limit!r}")

@@ -23,6 +23,13 @@ consistent ones; when the solutions of a branch form a continuum (e.g.
 ``z₁ + z₂ = 1``) only that minimum-norm representative is returned, and the
 continuum's vertices usually appear through neighbouring branches. Solutions
 are deduplicated.
+
+The work is capped: more than ``max_branches`` index sets (default
+:data:`MAX_BRANCHES` = 3^12, what the ``enum`` backend's ``max_size = 12`` allows
+for a box) is refused with a :class:`~nonsmooth.errors.ProblemError` before any
+is visited — a non-monotone Stiction law on ``m = 14`` components would be 3^14
+index sets per step (14 s per step measured) — and ``should_stop`` (a callable,
+checked between batches) ends a long enumeration at a time limit.
 """
 
 from __future__ import annotations
@@ -32,14 +39,22 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._validate import number_in, positive_int
-from ..onestep import Status
+from ..errors import ProblemError
+from ..onestep import Status, branch_count
 from .base import Backend, Capabilities, RawSolution
 
 #: Branch codes of one component.
 AT_LB, AT_UB, FREE = 0, 1, 2
+#: Most index sets :func:`enumerate_solutions` visits (3^12: a doubly bounded problem of size 12).
+MAX_BRANCHES = 3 ** 12
 
 
-def enumerate_solutions(M, q, lb, ub, static_lb=None, static_ub=None, tol: float = 1e-10) -> list[np.ndarray]:
+class EnumerationStopped(Exception):
+    """``should_stop()`` said so between two batches (a time limit)."""
+
+
+def enumerate_solutions(M, q, lb, ub, static_lb=None, static_ub=None, tol: float = 1e-10, *,
+                        max_branches: int = MAX_BRANCHES, should_stop=None) -> list[np.ndarray]:
     """Every solution of ``w = Mz + q`` with the per-component branches of the module docstring.
 
     Parameters
@@ -55,6 +70,10 @@ def enumerate_solutions(M, q, lb, ub, static_lb=None, static_ub=None, tol: float
         must be ``≤ tol (1 + ‖q‖∞)``, the scaling of
         :func:`~nonsmooth.onestep.natural_residual`; also the relative tolerance
         of the range check and of deduplication.
+    max_branches : int
+        Refuse (ProblemError) a problem with more index sets than this.
+    should_stop : callable, optional
+        Called between batches; ``True`` raises :class:`EnumerationStopped`.
 
     Returns
     -------
@@ -69,6 +88,13 @@ def enumerate_solutions(M, q, lb, ub, static_lb=None, static_ub=None, tol: float
     m = q.shape[0]
     slb = lb if static_lb is None else np.asarray(static_lb, dtype=float)
     sub = ub if static_ub is None else np.asarray(static_ub, dtype=float)
+    count = branch_count(lb, ub)  # the product of the allowed branches below
+    if count > max_branches:
+        raise ProblemError(
+            f"enumerating every solution of this m = {m} one-step problem means {count} index sets (each "
+            f"component at its lower bound, its upper bound, or free), more than the cap of {max_branches}; "
+            f"a non-monotone law (Stiction) on more than 12 components cannot be enumerated per step: "
+            f"use its Filippov reduction law.filippov() (a monotone Relay) or fewer components")
     qscale = float(np.abs(q).max(initial=0.0))
     # branch codes per component: 0 = z at lb (w >= 0), 1 = z at ub (w <= 0), 2 = w = 0 (z free);
     # lb = ub is the one bound branch, without a sign condition
@@ -80,6 +106,8 @@ def enumerate_solutions(M, q, lb, ub, static_lb=None, static_ub=None, tol: float
     n_free = (codes == FREE).sum(axis=1)
     found: list[np.ndarray] = []
     for size in range(m + 1):  # rows with the same number of free components: one batched solve
+        if should_stop is not None and should_stop():
+            raise EnumerationStopped
         rows = codes[n_free == size]
         if rows.shape[0] == 0:
             continue
@@ -153,7 +181,13 @@ class EnumerationBackend(Backend):
         return reason
 
     def _solve(self, state, problem, z0):
-        sols = enumerate_solutions(problem.M, problem.q, problem.lb, problem.ub, tol=self.options.tol)
+        try:
+            sols = enumerate_solutions(problem.M, problem.q, problem.lb, problem.ub, tol=self.options.tol,
+                                       max_branches=max(MAX_BRANCHES, problem.branches),
+                                       should_stop=self.time_is_up)
+        except EnumerationStopped:
+            return RawSolution(None, Status.TIME_LIMIT, message=f"enumeration stopped at time_limit = "
+                                                                f"{self.time_limit:g} s")
         if not sols:
             return RawSolution(None, Status.INFEASIBLE, message="no complementary index set gives a solution")
         if z0 is not None and len(sols) > 1:

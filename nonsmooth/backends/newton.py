@@ -179,6 +179,9 @@ class NewtonBackend(Backend):
                 return done(y, it)
             if it == o.max_iterations:
                 break
+            if self.time_is_up():
+                return done(y, it, Status.TIME_LIMIT, f"stopped at time_limit = {self.time_limit:g} s after {it} "
+                                                      f"iterations (residual {res:.3g})")
             nat = p.natural(y, w)
             if res < 1e-3:  # try to finish with the active set of the natural map
                 y_try = y + p.min_step(y, w, nat)

@@ -86,7 +86,11 @@ class OSQPOptions:
     def __post_init__(self) -> None:
         for name in ("eps_prim_inf", "eps_dual_inf", "rho", "sigma"):
             positive(getattr(self, name), name)
-        for name in ("eps_abs", "eps_rel", "time_limit", "polish_retry_eps"):
+        if self.time_limit is None:  # as for every backend: no limit
+            object.__setattr__(self, "time_limit", 0.0)
+        elif self.time_limit != 0:  # 0: no limit
+            positive(self.time_limit, "time_limit")
+        for name in ("eps_abs", "eps_rel", "polish_retry_eps"):
             if not float(getattr(self, name)) >= 0.0:
                 raise ProblemError(f"{name} must be >= 0, got {getattr(self, name)!r}")
         if not 0.0 < float(self.alpha) < 2.0:

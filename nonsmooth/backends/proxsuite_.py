@@ -98,6 +98,7 @@ class ProxsuiteBackend(Backend):
     summary = "ProxQP (proxsuite dense, box constraints), init once and updated per q; eps_abs 1e-10"
     requires = ("proxsuite",)
     install_hint = "pip install proxsuite"
+    isolate = True  # native code without a usable time limit: a worker process when time_limit is set
     capabilities = Capabilities(symmetric_psd_only=True)
     Options = ProxsuiteOptions
 

@@ -155,6 +155,7 @@ class QpsolversBackend(Backend):
     """Base of the generated ``qpsolvers:<solver>`` classes (see :func:`qpsolvers_backend_class`)."""
 
     solver: str = ""
+    isolate = True  # native code without a usable time limit: a worker process when time_limit is set
     capabilities = Capabilities(symmetric_psd_only=True)
     Options = QpsolversOptions
 
