@@ -259,6 +259,11 @@ class Stiction(Law):
     (the engine chooses by its mode policy and records the ambiguity). Filippov
     and Aizerman–Pyatnitskiy see only ``y ≠ 0`` and so reduce it to
     ``Relay(lb_d, ub_d)``.
+
+    The time-stepping enumerates every step's ``3^m`` index sets
+    (:func:`~nonsmooth.backends.enumeration.enumerate_solutions`), so ``m ≤ 12``
+    components: a larger one-step problem is refused with a ProblemError naming
+    the cap, not left to run for seconds per step.
     """
 
     dynamic: tuple[float, float] = (-1.0, 1.0)

@@ -294,3 +294,31 @@ def test_p_matrix_test():
     A = -np.eye(13)
     A[0, 0] = 1.0
     assert is_p_matrix(A) is None  # too large for the minors
+
+
+def test_enumeration_refuses_more_than_its_cap_before_any_work():
+    import time
+
+    from nonsmooth.backends.enumeration import MAX_BRANCHES, enumerate_solutions
+
+    m = 14  # 3^14 index sets: 14 s per call before the cap
+    t = time.perf_counter()
+    with pytest.raises(ProblemError, match=r"m = 14 .* 4782969 index sets.*cap of 531441"):
+        enumerate_solutions(-np.eye(m), np.ones(m), -np.ones(m), np.ones(m), -2 * np.ones(m), 2 * np.ones(m))
+    assert time.perf_counter() - t < 1.0
+    assert MAX_BRANCHES == 3 ** 12
+
+
+def test_stiction_on_many_components_is_refused_with_a_clear_error():
+    import time
+
+    import nonsmooth
+    from nonsmooth.laws import Stiction
+    from nonsmooth.systems import LinearSystem
+
+    m = 13
+    system = LinearSystem(A=-np.eye(m), B=-np.eye(m), C=np.eye(m), law=Stiction((-1.0, 1.0), (-2.0, 2.0)))
+    t = time.perf_counter()
+    with pytest.raises(ProblemError, match="Stiction.*filippov"):
+        nonsmooth.simulate(system, np.ones(m), (0.0, 1.0), h=0.1)
+    assert time.perf_counter() - t < 5.0
