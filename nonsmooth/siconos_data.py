@@ -22,6 +22,13 @@ A NumericsMatrix starts ``storageType size0 size1``:
 Any other storage type (``2`` = CSparse) is rejected. Every malformed input
 raises :class:`~nonsmooth.errors.ProblemError` naming the file and the token
 position (1-based).
+
+The work is bounded by the file, not by what it claims: at most ``max_bytes``
+(default :data:`MAX_FILE_BYTES`) are read (``/dev/zero`` is refused after them, not
+read until memory runs out), the text must be ASCII/UTF-8, and the problem size
+``n`` may not exceed ``max_size`` (default :data:`MAX_SIZE`) nor the number of tokens
+in the file (``q`` alone needs ``n`` of them) — so a 40 KB file cannot make the
+sparse-block reader allocate a 3 GB matrix.
 """
 
 from __future__ import annotations
@@ -30,18 +37,43 @@ from pathlib import Path
 
 import numpy as np
 
+from ._validate import positive_int
 from .errors import ProblemError
+
+#: Largest file read (bytes); the Siconos test problems are below 1 MB.
+MAX_FILE_BYTES = 64 * 2 ** 20
+#: Largest problem size ``n`` (a dense ``n × n`` matrix of 4096 is 128 MB).
+MAX_SIZE = 4096
 
 
 class _Tokens:
     """Sequential reader over the tokens of one file, with positioned errors."""
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, max_bytes: int = MAX_FILE_BYTES):
         self.path = path
         try:
-            self.items = path.read_text().split()
+            with open(path, "rb") as fh:  # in chunks: no max_bytes buffer for a small file
+                chunks, size = [], 0
+                while size <= max_bytes:
+                    chunk = fh.read(min(1 << 20, max_bytes + 1 - size))
+                    if not chunk:
+                        break
+                    chunks.append(chunk)
+                    size += len(chunk)
+                data = b"".join(chunks)
         except OSError as exc:
             raise ProblemError(f"cannot read Siconos data file {str(path)!r}: {exc}") from None
+        if len(data) > max_bytes:
+            raise ProblemError(f"{path}: larger than max_bytes = {max_bytes} bytes; not a Siconos data file "
+                               f"(or pass a larger max_bytes)")
+        try:
+            text = data.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise ProblemError(f"{path}: not a text file (byte {exc.start + 1} is not UTF-8: "
+                               f"{data[exc.start:exc.start + 1]!r})") from None
+        if "\x00" in text:
+            raise ProblemError(f"{path}: not a text file (byte {text.index(chr(0)) + 1} is NUL)")
+        self.items = text.split()
         self.pos = 0
 
     def error(self, what: str, pos: int | None = None) -> ProblemError:
@@ -145,23 +177,44 @@ def _read_matrix(tokens: _Tokens, n: int) -> np.ndarray:
     return M
 
 
-def _read_problem(path, extra_vectors: int) -> list[np.ndarray]:
-    tokens = _Tokens(Path(path))
+def _read_problem(path, extra_vectors: int, max_bytes: int, max_size: int) -> list[np.ndarray]:
+    max_bytes = positive_int(max_bytes, "max_bytes")
+    max_size = positive_int(max_size, "max_size")
+    tokens = _Tokens(Path(path), max_bytes)
     n = tokens.integer("the problem size n", low=1)
-    M = _read_matrix(tokens, n)
-    vectors = [tokens.reals(n, name) for name in ("q", "lb", "ub")[: 1 + extra_vectors]]
+    if n > max_size:
+        raise tokens.error(f"a problem size n <= max_size = {max_size} (pass a larger max_size to read it)", 0)
+    if n > len(tokens.items):
+        raise tokens.error(f"a problem size n <= {len(tokens.items)}, the number of tokens in the file "
+                           f"(q alone needs n reals)", 0)
+    try:
+        M = _read_matrix(tokens, n)
+        vectors = [tokens.reals(n, name) for name in ("q", "lb", "ub")[: 1 + extra_vectors]]
+    except (ValueError, OverflowError, MemoryError) as exc:  # a backstop: the checks above should catch these
+        if isinstance(exc, ProblemError):
+            raise
+        raise ProblemError(f"{path}: malformed Siconos data near token {tokens.pos + 1}: "
+                           f"{type(exc).__name__}: {exc}") from None
     return [M, *vectors]
 
 
-def read_lcp(path) -> tuple[np.ndarray, np.ndarray]:
-    """``(M, q)`` of a Siconos LCP file (dense or sparse-block ``M``; trailing text ignored)."""
-    M, q = _read_problem(path, 0)
+def read_lcp(path, *, max_bytes: int = MAX_FILE_BYTES, max_size: int = MAX_SIZE) -> tuple[np.ndarray, np.ndarray]:
+    """``(M, q)`` of a Siconos LCP file (dense or sparse-block ``M``; trailing text ignored).
+
+    Raises ProblemError for a malformed file, one larger than ``max_bytes``, not text, or
+    declaring ``n > max_size`` (see the module docstring).
+    """
+    M, q = _read_problem(path, 0, max_bytes, max_size)
     return M, q
 
 
-def read_relay(path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``(M, q, lb, ub)`` of a Siconos relay file (the LCP format followed by ``lb`` and ``ub``)."""
-    M, q, lb, ub = _read_problem(path, 2)
+def read_relay(path, *, max_bytes: int = MAX_FILE_BYTES, max_size: int = MAX_SIZE
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(M, q, lb, ub)`` of a Siconos relay file: the LCP format followed by ``lb`` and ``ub``.
+
+    Limits and errors as :func:`read_lcp`.
+    """
+    M, q, lb, ub = _read_problem(path, 2, max_bytes, max_size)
     if np.any(lb > ub):
         i = int(np.argmax(lb > ub))
         raise ProblemError(f"{path}: lb[{i}] = {lb[i]} exceeds ub[{i}] = {ub[i]}")

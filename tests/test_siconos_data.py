@@ -103,3 +103,63 @@ def test_case_data_is_consistent(case):
     if case.unique:
         assert is_p_matrix(case.M)
     assert case.feasible or not case.solutions
+
+
+# -- bounded work and wrapped errors (issue 14) -------------------------------------------------------------------
+
+
+def _sparse_header(n: int) -> str:
+    """A sparse-block matrix of one n × n block, without its reals: what made the reader allocate n² floats."""
+    return f"{n}\n1 {n} {n}\n1 1 1\n{n}\n{n}\n2 1\n0 1\n0\n0\n" + "1.0 " * 10_000
+
+
+def test_a_small_file_cannot_allocate_a_huge_matrix(tmp_path):
+    import tracemalloc
+
+    path = tmp_path / "big.dat"
+    path.write_text(_sparse_header(20_000))  # 40 KB claiming a 20000 x 20000 matrix (3.2 GB)
+    assert path.stat().st_size < 60_000
+    tracemalloc.start()
+    try:
+        with pytest.raises(ProblemError, match=r"max_size = 4096"):
+            read_lcp(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 50e6
+    path.write_text(_sparse_header(12_000))  # within the caller's max_size, more than the file's tokens
+    with pytest.raises(ProblemError, match="number of tokens in the file"):
+        read_lcp(path, max_size=20_000)
+
+
+@pytest.mark.skipif(not __import__("os").path.exists("/dev/zero"), reason="no /dev/zero here")
+def test_an_endless_file_is_refused_after_max_bytes():
+    with pytest.raises(ProblemError, match="larger than max_bytes = 1000"):
+        read_lcp("/dev/zero", max_bytes=1000)
+    with pytest.raises(ProblemError, match="larger than max_bytes"):
+        read_relay("/dev/zero")
+
+
+def test_binary_and_overflowing_files_raise_problem_error(tmp_path):
+    binary = tmp_path / "binary.dat"
+    binary.write_bytes(b"2\n0 2 2 2 2\n\xff\xfe 1 0 1\n")
+    with pytest.raises(ProblemError, match="not a text file"):
+        read_lcp(binary)
+    nul = tmp_path / "nul.dat"
+    nul.write_bytes(b"1\n0 1 1 1 1\n2\x00\n1\n")
+    with pytest.raises(ProblemError, match="NUL"):
+        read_lcp(nul)
+    huge = tmp_path / "huge.dat"
+    n = 10 ** 20  # int64 overflow in the block-size arrays before
+    huge.write_text(f"{n}\n1 {n} {n}\n1 1 1\n{n}\n{n}\n2 1\n0 1\n0\n0\n1.0\n")
+    with pytest.raises(ProblemError, match="max_size"):
+        read_lcp(huge)
+    with pytest.raises(ProblemError, match="number of tokens"):
+        read_lcp(huge, max_size=n)  # the caller's own limit is checked against the file too
+    assert read_lcp(LCP / "lcp_CPS_2.dat", max_size=3)[0].shape == (3, 3)
+
+
+@pytest.mark.parametrize("option, value", [("max_bytes", 0), ("max_bytes", 1.5), ("max_size", -1), ("max_size", "9")])
+def test_limits_are_validated_by_name(option, value):
+    with pytest.raises(ProblemError, match=option):
+        read_lcp(LCP / "lcp_CPS_2.dat", **{option: value})
