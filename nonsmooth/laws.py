@@ -60,6 +60,8 @@ def _bound(value: Bound, name: str) -> Bound:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
         raise ProblemError(f"{name} must be a number, an array of numbers or a callable of t, got {value!r}") from None
+    if arr.ndim > 1 or arr.size == 0:
+        raise ProblemError(f"{name} must be a number or a 1-D sequence of numbers (one per component), got {value!r}")
     if np.any(np.isnan(arr)):
         raise ProblemError(f"{name} must not be NaN")
     return float(arr) if arr.ndim == 0 else tuple(arr.tolist())

@@ -39,6 +39,14 @@ def as_args(args) -> np.ndarray | None:
     return as_vector(np.atleast_1d(np.asarray(args, dtype=float)) if np.ndim(args) == 0 else args, "args")
 
 
+def _floats(value, name: str) -> np.ndarray:
+    """``value`` as a float array (any shape), or ProblemError naming ``name`` (ragged lists, text, ...)."""
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ProblemError(f"{name} must be a real matrix, got {type(value).__name__}: {exc}") from None
+
+
 def call(fn: Callable, t, x, args):
     """``fn(t, x, args)``, or ``fn(t, x)`` when ``args`` is None."""
     return fn(t, x) if args is None else fn(t, x, args)
@@ -83,16 +91,16 @@ class LinearSystem:
         n = A.shape[0]
         if A.shape != (n, n):
             raise ProblemError(f"A must be square, got shape {A.shape}")
-        B = np.asarray(self.B, dtype=float)
+        B = _floats(self.B, "B")
         if B.ndim == 1:
             B = B.reshape(n, 1) if B.size == n else B
         B = as_matrix(B, "B", shape=(n, None))
         m = B.shape[1]
-        C = np.asarray(self.C, dtype=float)
+        C = _floats(self.C, "C")
         if C.ndim == 1:
             C = C.reshape(1, -1) if m == 1 else C
         C = as_matrix(C, "C", shape=(m, n))
-        D = np.zeros((m, m)) if self.D is None else as_matrix(np.atleast_2d(self.D), "D", shape=(m, m))
+        D = np.zeros((m, m)) if self.D is None else as_matrix(np.atleast_2d(_floats(self.D, "D")), "D", shape=(m, m))
         a = _input(self.a, n, "a")
         e = _input(self.e, m, "e")
         law = as_law(self.law)
@@ -240,10 +248,10 @@ class NonlinearSystem:
                 raise ProblemError(f"{nm} must be a callable (t, x) -> array, or None")
         object.__setattr__(self, "args", as_args(self.args))
         if not callable(self.G):
-            object.__setattr__(self, "_G_const", as_matrix(np.atleast_2d(self.G), "G"))
+            object.__setattr__(self, "_G_const", as_matrix(np.atleast_2d(_floats(self.G, "G")), "G"))
         object.__setattr__(self, "law", as_law(self.law))
         if self.D is not None:
-            object.__setattr__(self, "D", as_matrix(np.atleast_2d(self.D), "D"))
+            object.__setattr__(self, "D", as_matrix(np.atleast_2d(_floats(self.D, "D")), "D"))
 
     is_linear = False
 

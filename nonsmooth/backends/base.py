@@ -246,7 +246,7 @@ class Prepared:
             backend.check(problem)  # raises, naming the backends that can
         self.backend = backend
         self.problem = problem
-        self.tol = float(tol)
+        self.tol = positive(tol, "tol")
         self.warm_start = warm_start
         self._last_z: np.ndarray | None = None
         self._last_mode: np.ndarray | None = None
