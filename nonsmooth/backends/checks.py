@@ -11,7 +11,9 @@
 3. accepted problems with a unique solution are solved (residual ≤ ``tol``,
    ``z`` equal to the known solution), without modifying the caller's arrays;
 4. a prepared backend solving a sequence of ``q`` gives what fresh solves give;
-5. an infeasible LCP is never reported as solved.
+5. an infeasible LCP is never reported as solved;
+6. ``time_limit=`` is accepted (seconds per solve, honoured by every backend) and a
+   non-positive one is a ProblemError naming it.
 
 Use it on a new backend in its own test::
 
@@ -155,6 +157,26 @@ def _check_infeasible(backend, tol: float) -> None:
             raise _fail(backend, f"reported the infeasible {probe.name} as solved (z = {result.z})")
 
 
+def _check_time_limit(backend, tol: float) -> None:
+    try:
+        limited = type(backend)(time_limit=30.0)
+    except ProblemError as exc:
+        raise _fail(backend, f"time_limit=30.0 was refused: {exc}") from None
+    probe = battery()[0]
+    if backend.rejection(probe.problem) is None:
+        result = limited.solve(probe.problem, tol=tol)
+        if not result.success:
+            raise _fail(backend, f"with time_limit=30 did not solve {probe.name}: {result.status.value} "
+                                 f"{result.message}")
+    try:
+        type(backend)(time_limit=-1.0)
+    except ProblemError as exc:
+        if "time_limit" not in str(exc):
+            raise _fail(backend, f"the error for time_limit=-1 does not name it: {exc}") from None
+        return
+    raise _fail(backend, "time_limit=-1 was accepted")
+
+
 def check_backend(backend, *, tol: float = DEFAULT_TOL) -> None:
     """Run the contract battery on ``backend`` (a registry name or an instance).
 
@@ -174,3 +196,4 @@ def check_backend(backend, *, tol: float = DEFAULT_TOL) -> None:
         raise _fail(instance, "accepted none of the battery's problems")
     _check_prepared(instance, accepted, tol)
     _check_infeasible(instance, tol)
+    _check_time_limit(instance, tol)
