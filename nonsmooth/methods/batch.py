@@ -64,7 +64,8 @@ class BatchResult:
     t : (S,) the ``t_eval`` times, and ``x`` : (N, S, n) the states there (``None`` without ``t_eval``)
     params : dict of the per-member parameter arrays (``{}`` when none varied)
     wall_time, compile_time : float seconds
-    extras : dict
+    extras : dict: ``problem`` (the name, for a registered problem), ``h``, ``n_steps``, ``x0`` (the (N, n)
+        initial states)
     """
 
     x_final: np.ndarray
@@ -145,7 +146,7 @@ class BatchResult:
 
 def _members(system_or_problem, x0, t_span, params):
     """``(systems, x0s (N, n), t_span, params, failures {i: message}, settings, name)``."""
-    from ..registry import Problem, get_problem, problem_parameters
+    from ..registry import Problem, get_problem, problem_function, problem_parameters
 
     failures: dict[int, str] = {}
     if isinstance(system_or_problem, str):
@@ -163,10 +164,11 @@ def _members(system_or_problem, x0, t_span, params):
         N = _batch_size(sizes or {k: 1 for k in columns}, x0)
         columns = {k: np.broadcast_to(c, (N,) + c.shape[1:]) if c.shape[0] == 1 else c for k, c in columns.items()}
         base = get_problem(name)
+        build = problem_function(name)  # the names are checked once above, not once per member
         problems = []
         for i in range(N):
             try:
-                problems.append(get_problem(name, **{k: c[i].item() for k, c in columns.items()}) if columns else base)
+                problems.append(build(**{k: c[i].item() for k, c in columns.items()}) if columns else base)
             except ProblemError as exc:
                 failures[i] = f"invalid parameters: {exc}"
                 problems.append(base)
@@ -368,7 +370,7 @@ def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: f
     _run_with_threads(spec.batch, args, workers)
     wall = time.perf_counter() - wall
     return _result(X, LAM, MODE, CODES, STEPS, SUMM, failures, grid, n, idx, save_times, OX, OLAM, OY, OMODE, ORES,
-                   OITER, ONEWT, OAMB, columns, wall, compile_time, name)
+                   OITER, ONEWT, OAMB, columns, wall, compile_time, name, X0)
 
 
 #: Largest total size (bytes) of per-member tables of Python-callable time-dependent bounds or inputs.
@@ -402,6 +404,8 @@ def _member_tables(systems, m, grid, timed_bounds):
         a, e = tables.inputs(0, K)
         return core.Tables(lb, ub, slb, sub, a, e)
 
+    if timed_bounds and not first.timed_inputs:  # bounds tabulated in the kernel, no inputs: one table for all
+        return _stack([tables_of(systems[0])] * len(systems))
     return _stack(_dedup(_per_unique(same_inputs, tables_of), _array_key))
 
 
@@ -421,7 +425,7 @@ def _run_with_threads(kernel, args, workers):
 
 
 def _result(X, LAM, MODE, CODES, STEPS, SUMM, failures, grid, n, idx, save_times, OX, OLAM, OY, OMODE, ORES, OITER,
-            ONEWT, OAMB, columns, wall, compile_time, name) -> BatchResult:
+            ONEWT, OAMB, columns, wall, compile_time, name, X0) -> BatchResult:
     N = X.shape[0]
     status = np.empty(N, dtype=object)
     message = np.empty(N, dtype=object)
@@ -450,5 +454,5 @@ def _result(X, LAM, MODE, CODES, STEPS, SUMM, failures, grid, n, idx, save_times
         x_max=SUMM[:, core.SUMM_MIN + n:].copy(), n_switches=SUMM[:, core.SUMM_SWITCHES].astype(np.int64),
         sliding_fraction=SUMM[:, core.SUMM_INTERIOR] / steps, first_arrival=SUMM[:, core.SUMM_ARRIVAL].copy(),
         t=t, x=x, params={k: v for k, v in columns.items()}, wall_time=wall, compile_time=compile_time,
-        extras={"problem": name, "h": grid.h, "n_steps": grid.n_steps},
+        extras={"problem": name, "h": grid.h, "n_steps": grid.n_steps, "x0": X0},
     )
