@@ -30,6 +30,10 @@ def __getattr__(name):
         from .methods import batch
 
         return getattr(batch, name)
+    if name in ("Stepper", "StepProblem"):  # stepping by hand (:mod:`nonsmooth.methods.stepper`)
+        from .methods import stepper
+
+        return getattr(stepper, name)
     if name == "load":
         from .results import load
 
@@ -43,6 +47,7 @@ __all__ = [
     "LinearSystem", "load",
     "NonlinearSystem", "NonsmoothError", "OneStepResult", "Problem", "ProblemError", "Relay", "RunStatus",
     "SimulationResult",
-    "Sign", "SolverError", "Stack", "Status", "Stiction", "backends", "get_problem", "list_problems",
+    "Sign", "SolverError", "Stack", "Status", "StepProblem", "Stepper", "Stiction", "backends", "get_problem",
+    "list_problems",
     "natural_residual", "simulate", "simulate_batch", "solve_lcp", "solve_relay", "sweep", "SweepResult",
 ]

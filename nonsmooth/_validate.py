@@ -86,3 +86,26 @@ def number_in(value, name: str, low: float, high: float) -> float:
 
 def _shape_text(shape) -> str:
     return "(" + ", ".join("any" if s is None else str(s) for s in shape) + ")"
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available to a new allocation now (Linux ``MemAvailable``), None when unknown."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def fits_in_memory(nbytes: int, what: str, hint: str) -> None:
+    """Refuse (ProblemError, with ``hint``) ``nbytes`` for ``what`` beyond half the available memory.
+
+    A run that the kernel would kill later is an error now.
+    """
+    free = available_memory()
+    if free is not None and nbytes > free // 2:
+        raise ProblemError(f"{what} would need {nbytes / 2**30:.3g} GiB, more than half the memory available "
+                           f"({free / 2**30:.3g} GiB); {hint}")

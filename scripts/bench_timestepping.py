@@ -493,7 +493,7 @@ def main(argv=None):  # noqa: C901 - one linear report
     idx = np.array(steps)
     h_ref = h / (10 if quick else 100)
     t_samples = idx * h
-    wall_ref, ref = timed(lambda: ns.simulate(watt, t_span=(0.0, T), h=h_ref, save_at=t_samples))
+    wall_ref, ref = timed(lambda: ns.simulate(watt, t_span=(0.0, T), h=h_ref, t_eval=t_samples))
     compiled_short = ns.simulate(watt, t_span=(0.0, T_np), h=h)
     say()
     say(f"Accuracy at {len(steps)} sampled steps (max over samples and components):")

@@ -53,7 +53,7 @@ def test_system_args_as_an_array_and_t_eval():
     P = np.array([[1.0, 0.1, 0.3], [2.0, 0.0, 0.1], [0.5, 0.3, 0.6]])
     t_eval = np.linspace(0.0, 6.0, 13)
     batch = ns.simulate_batch(system, [1.0, 0.0], (0.0, 6.0), params=P, h=1e-2, t_eval=t_eval)
-    runs = [ns.simulate(system.with_args(row), [1.0, 0.0], (0.0, 6.0), h=1e-2, save_at=t_eval) for row in P]
+    runs = [ns.simulate(system.with_args(row), [1.0, 0.0], (0.0, 6.0), h=1e-2, t_eval=t_eval) for row in P]
     _members_match(batch, [ns.simulate(system.with_args(row), [1.0, 0.0], (0.0, 6.0), h=1e-2) for row in P], 1e-10)
     assert batch.x.shape == (3, 13, 2)
     for i, r in enumerate(runs):

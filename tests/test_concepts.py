@@ -9,7 +9,7 @@ from test_timestepping import WATT_X0, spring_with_stiction, watt
 
 
 def test_aizerman_pyatnitskiy_solutions_approach_the_filippov_one_as_eps_decreases():
-    ref = ns.simulate(watt(), WATT_X0, (0.0, 6.0), h=1e-5, save_at=[6.0])
+    ref = ns.simulate(watt(), WATT_X0, (0.0, 6.0), h=1e-5, t_eval=[6.0])
     errors = []
     for eps in (1e-1, 1e-2, 1e-3):
         ap = ns.simulate(watt(), WATT_X0, (0.0, 6.0), method="regularized", eps=eps, rtol=1e-9, atol=1e-11,

@@ -43,14 +43,17 @@ def test_grid_is_t0_plus_kh_with_a_shortened_last_step():
     assert r.t.size == 1001 and r.t[537] == 537 * 1e-3  # not an accumulated sum
 
 
-def test_save_every_and_save_at():
+def test_save_every_and_t_eval():
     full = ns.simulate(watt(), WATT_X0, (0.0, 5.0), h=1e-3)
     every = ns.simulate(watt(), WATT_X0, (0.0, 5.0), h=1e-3, save_every=7)
     assert every.t.size == len(range(0, 5001, 7)) + 1 and every.t[-1] == 5.0
     np.testing.assert_array_equal(every.x[:-1], full.x[::7])
     times = [0.0, 0.0005, 2.5, 4.9999]
-    at = ns.simulate(watt(), WATT_X0, (0.0, 5.0), h=1e-3, save_at=times)
+    at = ns.simulate(watt(), WATT_X0, (0.0, 5.0), h=1e-3, t_eval=times)
     np.testing.assert_array_equal(at.t, times)
+    with pytest.warns(DeprecationWarning, match="save_at is deprecated: use t_eval"):
+        old = ns.simulate(watt(), WATT_X0, (0.0, 5.0), h=1e-3, save_at=times)
+    np.testing.assert_array_equal(old.x, at.x)
     np.testing.assert_allclose(at.x[1], 0.5 * (full.x[0] + full.x[1]), atol=1e-15)
     np.testing.assert_allclose(at.x[2], full.x[2500], atol=1e-15)
 

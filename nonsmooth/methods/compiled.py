@@ -73,15 +73,27 @@ Record = namedtuple("Record", "idx x lam y mode residual iterations newton ambig
 LTIData = namedtuple("LTIData", "P c0 Bh Ms Sh Pl c0l Bhl Msl Shl C D e sign")
 #: Nonlinear model data: constant ``G`` (``(0, 0)`` when ``G`` is a function), ``D``, the law's signs.
 NonlinearData = namedtuple("NonlinearData", "G D sign")
+#: User events (:mod:`nonsmooth.events`): their last values ``old`` and a work row ``new`` (``(E,)``), their
+#: ``direction`` and ``terminal`` flags, and the buffer of occurrences found in the steps: ``count[0]``
+#: entries of step index ``k``, event index ``which``, values ``g0 → g1`` and the states ``xk → xk1`` that
+#: bracket them (``(cap, n)``), which the driver locates on the step's interpolant. ``E = 0``: no events.
+EventState = namedtuple("EventState", "old new direction terminal count k which g0 g1 xk xk1")
 
 COUNT_POS, COUNT_HAVE_MODE, COUNT_GUESS_HELD, COUNT_LEMKE = 0, 1, 2, 3
 
-#: Outcome codes of :func:`run` (mirrored by :class:`nonsmooth.methods.outcome.StepStatus`).
+#: Outcome codes of :func:`run` (mapped to statuses by ``timestepping.OUTCOMES``). ``EVENTS_PENDING``: the
+#: step ``step - 1`` found a terminal event, or the event buffer is nearly full; the driver drains the buffer
+#: and, unless a terminal event ends the run, calls the loop again from ``step``.
 OK, NO_SOLUTION, RESIDUAL, SINGULAR, NEWTON, NONFINITE_STATE, NONFINITE_MODEL = 0, 1, 2, 3, 4, 5, 6
+NONFINITE_EVENT, EVENTS_PENDING = 7, 8
+#: Outcomes decided by the drivers, not by the compiled loop: a model function raised or returned a wrong
+#: shape (numpy loop), the wall-clock limit, the step cap.
+MODEL_ERROR, TIME_LIMIT, MAX_STEPS = 9, 10, 11
 
 # Slots: bound per model by :func:`specialise` (placeholders here, never called as such).
 USER_F = USER_JAC_F = USER_G = USER_JAC_G = USER_GMAT = None
 F = JAC_F = GOUT = JAC_G = GMAT = GLAM = JAC_GLAM = FD_TARGET = LINEARISE = BEGIN = OUTPUT = None
+EVENTS = EVENT_HEAD = EVENT_TAIL = CHECK_EVENTS = None
 HAS_ARGS = LINEAR = CONSTANT_G = False
 
 
@@ -119,10 +131,11 @@ def summarise(t, x, switched, interior, summ):
         summ[SUMM_MIN + n + i] = max(summ[SUMM_MIN + n + i], x[i])
 
 
-def run(k0, k1, grid, opts, data, p, tab, carry, rec, summ):
+def run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
     """Steps ``k0 ≤ k < k1``; returns ``(code, step)`` (``code == OK`` and ``step = k1`` when all succeeded).
 
-    ``summ`` (see :func:`summarise`) is updated after every step when it is not empty.
+    ``summ`` (see :func:`summarise`) is updated after every step when it is not empty; the user events
+    ``ev`` (:data:`EventState`) are evaluated after every step when there are any (:func:`check_events`).
     """
     x, lam, mode, counters = carry
     n = x.shape[0]
@@ -145,6 +158,7 @@ def run(k0, k1, grid, opts, data, p, tab, carry, rec, summ):
     t0, h, t1, n_steps = grid
     S = idx.shape[0]
     rows = lbs.shape[0]
+    with_events = ev.old.shape[0] > 0
     for k in range(k0, k1):
         tk = t0 + k * h
         tk1 = t1 if k == n_steps - 1 else t0 + (k + 1) * h
@@ -202,6 +216,9 @@ def run(k0, k1, grid, opts, data, p, tab, carry, rec, summ):
                 break
         if not converged:
             return NEWTON, k
+        events = CHECK_EVENTS(k, tk1, x, xi, p, ev) if with_events else 0
+        if events < 0:
+            return NONFINITE_EVENT, k
         for i in range(n):
             x[i] = xi[i]
         switched = False
@@ -226,7 +243,59 @@ def run(k0, k1, grid, opts, data, p, tab, carry, rec, summ):
             out_newton[pos] = it
             out_amb[pos] = amb
             counters[COUNT_POS] = pos + 1
+        if events > 0:
+            return EVENTS_PENDING, k + 1
     return OK, k1
+
+
+def check_events(k, tk1, x_old, x_new, p, ev):
+    """Evaluate the user events at the end of step ``k``; buffer the ones that occurred in it.
+
+    Returns 0, or 1 when the caller must return :data:`EVENTS_PENDING` (a terminal event occurred,
+    or the buffer could not take another step's events), or −1 when an event value is not finite.
+    The crossing rule is :func:`nonsmooth.events.crossed` (solve_ivp's).
+    """
+    E = ev.old.shape[0]
+    if E == 0:
+        return 0
+    EVENTS(tk1, x_new, p, ev.new, 0)
+    n = x_new.shape[0]
+    cap = ev.k.shape[0]
+    pending = 0
+    for e in range(E):
+        g1 = ev.new[e]
+        if not np.isfinite(g1):
+            return -1
+        g0 = ev.old[e]
+        if kernels.crossed(g0, g1, ev.direction[e]):
+            c = ev.count[0]
+            ev.k[c] = k
+            ev.which[c] = e
+            ev.g0[c] = g0
+            ev.g1[c] = g1
+            for i in range(n):
+                ev.xk[c, i] = x_old[i]
+                ev.xk1[c, i] = x_new[i]
+            ev.count[0] = c + 1
+            if ev.terminal[e]:
+                pending = 1
+        ev.old[e] = g1
+    if ev.count[0] + E > cap:
+        pending = 1
+    return pending
+
+
+def events_none(t, x, p, out, i):
+    """The end of the chain of event functions (and the whole chain when there are none)."""
+
+
+def events_link(t, x, p, out, i):
+    """``out[i] = g_i(t, x[, p])``, then the rest of the chain (one copy per event function)."""
+    if HAS_ARGS:
+        out[i] = EVENT_HEAD(t, x, p)
+    else:
+        out[i] = EVENT_HEAD(t, x)
+    EVENT_TAIL(t, x, p, out, i + 1)
 
 
 # -- LTI provider --------------------------------------------------------------------------------------
@@ -280,7 +349,7 @@ def lti_output(tk1, r, x, lam, p, data, te, y):
         y[i] = acc
 
 
-def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec, summ):
+def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
     """:func:`run` for an LTI system with ``m = 1``: the multiplier, mode and bounds held as scalars.
 
     The measured special case of the skeleton (same step, same solve
@@ -294,6 +363,8 @@ def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec, summ):
     t0, h, t1, n_steps = grid
     n = x.shape[0]
     xf = np.empty(n)
+    with_events = ev.old.shape[0] > 0
+    x_old = np.empty(n if with_events else 0)
     s = data.sign[0]
     M_main, M_last = data.Ms[0, 0], data.Msl[0, 0]
     C, e0, d0 = data.C, data.e[0], data.D[0, 0]
@@ -341,13 +412,21 @@ def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec, summ):
             code, step = RESIDUAL, k
             break
         xmax = 0.0
+        if with_events:
+            for i in range(n):
+                x_old[i] = x[i]
         for i in range(n):
             x[i] = xf[i] + BB[i, 0] * z
             xmax = max(xmax, abs(x[i]))
         if not np.isfinite(xmax):
             code, step = NONFINITE_STATE, k
             break
-        summarise(t1 if k == n_steps - 1 else t0 + (k + 1) * h, x, md != mode and k > 0, md == MODE_INTERIOR, summ)
+        tk1 = t1 if k == n_steps - 1 else t0 + (k + 1) * h
+        events = CHECK_EVENTS(k, tk1, x_old, x, p, ev) if with_events else 0
+        if events < 0:
+            code, step = NONFINITE_EVENT, k
+            break
+        summarise(tk1, x, md != mode and k > 0, md == MODE_INTERIOR, summ)
         lam, mode = z, md
         if pos < S and idx[pos] == k + 1:
             acc = (te[r, 0] if timed_e else e0) + d0 * lam
@@ -362,6 +441,9 @@ def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec, summ):
             out_newton[pos] = 1
             out_amb[pos] = amb
             pos += 1
+        if events > 0:
+            code, step = EVENTS_PENDING, k + 1
+            break
     lam_arr[0], mode_arr[0] = lam, mode
     counters[COUNT_POS] = pos
     return code, step
@@ -539,6 +621,24 @@ def _no_bounds(times, p, lb, ub):
 # -- batches: the same loop, mapped over members -------------------------------------------------------
 
 
+@numba.njit(cache=True)
+def no_events(n):
+    """An :data:`EventState` with no event functions (the loops then skip the event check)."""
+    return EventState(np.empty(0), np.empty(0), np.empty(0), np.empty(0, dtype=np.bool_), np.zeros(1, dtype=np.int64),
+                      np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64), np.empty(0), np.empty(0),
+                      np.empty((0, n)), np.empty((0, n)))
+
+
+def event_state(values, directions, terminal, n: int, cap: int = 256) -> EventState:
+    """An :data:`EventState` for ``E`` events with their values at the start, room for ``cap ≥ E`` occurrences."""
+    E = len(values)
+    cap = max(cap, 2 * E)
+    return EventState(np.array(values, dtype=float), np.empty(E), np.array(directions, dtype=float),
+                      np.array(terminal, dtype=np.bool_), np.zeros(1, dtype=np.int64), np.empty(cap, dtype=np.int64),
+                      np.empty(cap, dtype=np.int64), np.empty(cap), np.empty(cap), np.empty((cap, n)),
+                      np.empty((cap, n)))
+
+
 def lti_data_of(datas, member):
     """Member ``i``'s LTI step matrices (``datas`` holds them stacked on a leading axis; length 1: shared)."""
     i = member if datas.P.shape[0] > 1 else 0
@@ -570,6 +670,7 @@ def run_batch(grid, opts, datas, P, tabs, timed_bounds, chunk, X, LAM, MODE, COU
         wa = i if tabs.a.shape[0] > 1 else np.int64(0)
         data = DATA_OF(datas, i)
         carry = Carry(X[i], LAM[i], MODE[i], COUNTERS[i])
+        ev = no_events(X.shape[1])
         rec = Record(rec_idx, OX[i], OLAM[i], OY[i], OMODE[i], ORES[i], OITER[i], ONEWT[i], OAMB[i])
         code, step = OK, n_steps
         if timed_bounds:
@@ -590,12 +691,12 @@ def run_batch(grid, opts, datas, P, tabs, timed_bounds, chunk, X, LAM, MODE, COU
                     code, step = NONFINITE_MODEL, k0
                     break
                 tab = Tables(lb[:rows], ub[:rows], lb[:rows], ub[:rows], tabs.a[wa], tabs.e[wa])
-                code, step = RUN(k0, k1, grid, opts, data, P[i], tab, carry, rec, SUMM[i])
+                code, step = RUN(k0, k1, grid, opts, data, P[i], tab, carry, rec, SUMM[i], ev)
                 if code != OK:
                     break
         else:
             tab = Tables(tabs.lb[w], tabs.ub[w], tabs.slb[w], tabs.sub[w], tabs.a[wa], tabs.e[wa])
-            code, step = RUN(0, n_steps, grid, opts, data, P[i], tab, carry, rec, SUMM[i])
+            code, step = RUN(0, n_steps, grid, opts, data, P[i], tab, carry, rec, SUMM[i], ev)
         CODES[i] = code
         STEPS[i] = step
 
@@ -603,7 +704,8 @@ def run_batch(grid, opts, datas, P, tabs, timed_bounds, chunk, X, LAM, MODE, COU
 
 #: Source files whose change must invalidate every specialised loop (numba tracks only the file of
 #: the function it caches, not the functions it calls).
-_OWN_SOURCES = (__file__, kernels.__file__, sys.modules[kernels._lemke_box.py_func.__module__].__file__)
+_OWN_SOURCES = (__file__, kernels.__file__, sys.modules[kernels._lemke_box.py_func.__module__].__file__,
+                sys.modules[kernels.crossed.py_func.__module__].__file__)
 _SPECIALISED: dict = {}
 #: Providers inlined into the loop (numba IR inlining lets it drop the per-call reference counting).
 _INLINE = ("BEGIN", "LINEARISE", "OUTPUT")
@@ -615,11 +717,13 @@ def _source_key(fn) -> tuple[str, bool]:
     """(text identifying ``fn``'s code, whether it can key a cache): its whole source file when it has one."""
     py = getattr(fn, "py_func", fn)
     cells = tuple(repr(c.cell_contents) for c in (py.__closure__ or ()))  # numba freezes closure values
+    code = py.__code__  # which function of the file: two lambdas of one scope share their qualified name
+    where = f"{code.co_firstlineno}:{hashlib.sha256(code.co_code + repr(code.co_consts).encode()).hexdigest()}"
     try:
         path = inspect.getsourcefile(py)
         with open(path, "rb") as fh:
             text = fh.read().decode("utf-8", "replace")
-        return f"{py.__module__}:{py.__qualname__}:{cells}\n{text}", True
+        return f"{py.__module__}:{py.__qualname__}:{where}:{cells}\n{text}", True
     except (TypeError, OSError):
         return f"{py.__module__}:{py.__qualname__}:{id(py)}", False
 
@@ -641,7 +745,7 @@ def _bind(pyfunc, g: dict, name: str, tag: str, cache: bool, inline: bool = Fals
 
 
 def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: bool = True,
-               bounds: dict | None = None):
+               bounds: dict | None = None, events: tuple = ()):
     """The compiled ``(run, tabulate_bounds)`` for a model; compiled on first use, cached on disk.
 
     Parameters
@@ -657,9 +761,13 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
         Whether ``G`` is the constant ``data.G`` (no ``∂(Gλ)/∂x`` term).
     bounds : dict, optional
         ``{"USER_LB": lb, "USER_UB": ub}``: a Relay's numba-compiled time-dependent bounds.
+    events : tuple of callables
+        User event functions ``g(t, x[, p])``, chained into one slot ``EVENTS(t, x, p, out, 0)`` that
+        fills ``out[i] = g_i`` (:func:`events_link`).
     """
     bounds = bounds or {}
-    fns = {name: _as_numba(fn, name.removeprefix("USER_").lower()) for name, fn in {**user, **bounds}.items()}
+    slots = {**user, **bounds, **{f"EVENT_{i:03d}": fn for i, fn in enumerate(events)}}
+    fns = {name: _as_numba(fn, name.removeprefix("USER_").lower()) for name, fn in slots.items()}
     keys = [(name, *_source_key(fn)) for name, fn in sorted(fns.items())]
     own = []
     for path in _OWN_SOURCES:
@@ -691,6 +799,12 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
             g[slot] = _bind(pyfunc, {**g, "FD_TARGET": g[target]}, slot.lower(), tag, cache)
         else:
             g[slot] = _bind(what, g, slot.lower(), tag, cache, inline=slot in _INLINE)
+    chain = _bind(events_none, g, "events_none", tag, cache)
+    for i in reversed(range(len(events))):
+        chain = _bind(events_link, {**g, "EVENT_HEAD": fns[f"EVENT_{i:03d}"], "EVENT_TAIL": chain},
+                      f"events_{i:03d}", tag, cache)
+    g["EVENTS"] = chain
+    g["CHECK_EVENTS"] = _bind(check_events, g, "check_events", tag, cache, inline=True)
     loop = _bind(lti_scalar_run if kind == "lti_scalar" else run, g, "run", tag, cache)
     tabulate = _bind(tabulate_bounds, g, "tabulate_bounds", tag, cache) if bounds else None
     g.update(RUN=loop, TABULATE=tabulate if tabulate is not None else _no_bounds)

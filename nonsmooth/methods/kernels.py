@@ -24,6 +24,7 @@ with per component the branches ``z = lb, w ≥ 0`` (mode ``LOWER``),
   distance to its nearest branch (:func:`branch_distance`), scaled by ``1 + ‖q‖∞`` (for a monotone law it
   vanishes exactly where :func:`nonsmooth.onestep.natural_residual` does).
 * :func:`select` — the mode policy of :mod:`nonsmooth.modes` on a candidate list.
+* :func:`crossed` — the user events' crossing rule (:func:`nonsmooth.events.crossed`, compiled).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from .. import events as _events
 from ..backends.lemke import compiled_lemke_box, default_max_pivots
 from ..modes import ZERO_TOL
 from ..results import MODE_INTERIOR, MODE_LOWER, MODE_UPPER
@@ -40,6 +42,8 @@ _njit = numba.njit(cache=True)
 _inline = numba.njit(cache=True, inline="always")
 _lemke_box = compiled_lemke_box()
 _max_pivots = numba.njit(cache=True)(default_max_pivots)
+#: The crossing rule of user events, the same function the Python loops and the other methods call.
+crossed = _inline(_events.crossed)
 
 
 @_njit

@@ -11,6 +11,7 @@ inputs both loops give the same trajectory (to rounding).
 
 from __future__ import annotations
 
+import time
 from collections import OrderedDict
 from dataclasses import dataclass
 
@@ -21,7 +22,19 @@ from ..backends.enumeration import enumerate_solutions
 from ..errors import ProblemError
 from ..onestep import BoxVI
 from . import kernels
-from .compiled import NEWTON, NO_SOLUTION, NONFINITE_MODEL, NONFINITE_STATE, OK, RESIDUAL, SINGULAR
+from .compiled import (
+    EVENTS_PENDING,
+    MODEL_ERROR,
+    NEWTON,
+    NO_SOLUTION,
+    NONFINITE_EVENT,
+    NONFINITE_MODEL,
+    NONFINITE_STATE,
+    OK,
+    RESIDUAL,
+    SINGULAR,
+    TIME_LIMIT,
+)
 
 #: Distinct prepared problems kept per run (a time-dependent law gives a new one per bound value).
 PREPARED_CACHE_SIZE = 8
@@ -168,8 +181,8 @@ class NewtonProvider:
         fx = sysm.f_at(tk1, xi)
         gv = sysm.g_at(tk1, xi)
         Gx = sysm.G_at(tk1, xi)
-        m = gv.size
-        for name, value, shape in (("f", fx, (n,)), ("G", Gx, (n, m))):  # before anything uses them
+        m = self.D.shape[0]
+        for name, value, shape in (("f", fx, (n,)), ("g", gv, (m,)), ("G", Gx, (n, m))):  # before anything uses them
             if value.shape != shape:
                 raise ProblemError(f"{name} returned shape {value.shape} at t = {tk1:.6g} (step {k}), expected {shape}")
         Jf, gx = sysm.jac_f_at(tk1, xi), sysm.jac_g_at(tk1, xi)
@@ -193,50 +206,77 @@ class NewtonProvider:
         return self.system.g_at(t, x) + self.D @ lam
 
 
-def run(provider, solver, tables, grid, theta, newton_tol, max_newton, rec, x, lam, mode, counters):
-    """Steps ``0 ≤ k < K`` of the numpy loop; returns ``(code, step, message)`` (code ``OK``: all done).
+def run(provider, solver, tables, grid, theta, newton_tol, max_newton, rec, x, lam, mode, counters, *, events=None,
+        k_end=None, deadline=None):
+    """Steps ``0 ≤ k < k_end`` (default: all) of the numpy loop; returns ``(code, step, message)``.
 
     ``tables.chunks()`` streams the law bounds and the inputs (as for the compiled loop); ``x``, ``lam``,
-    ``mode`` are updated in place; ``counters[1]`` says whether a mode is known.
+    ``mode`` are updated in place; ``counters[1]`` says whether a mode is known. ``events``
+    (``timestepping.StepEvents``) are checked after every step (code ``EVENTS_PENDING``: a terminal event
+    ended the run after ``step`` steps); ``deadline`` is a ``time.perf_counter()`` value (code
+    ``TIME_LIMIT``). A model function that raises or returns a wrong shape (ProblemError) gives code
+    ``MODEL_ERROR`` with the exception as the message.
     """
     n_steps = grid.n_steps
+    k_end = n_steps if k_end is None else k_end
     for k0, k1, bounds_rows, input_rows in tables.chunks():
+        if k0 >= k_end:
+            break
         rows = bounds_rows[0].shape[0]
-        for k in range(k0, k1):
-            tk = grid.t0 + k * grid.h
-            tk1 = grid.t1 if k == n_steps - 1 else grid.t0 + (k + 1) * grid.h
-            hk = tk1 - tk
-            r = k - k0 if rows > 1 else 0
-            inputs = input_rows(k - k0)
-            explicit = provider.begin(tk, hk, x)
-            xi, lam_i, mode_i = x.copy(), lam.copy(), mode.copy()
-            total, converged, it = 0, False, 0
-            while it < max_newton:
-                it += 1
-                with np.errstate(over="ignore", invalid="ignore"):
-                    code, x_free, H, W, q, key = provider.linearise(k, tk, tk1, hk, x, xi, lam_i, explicit, inputs)
-                if code != OK:
-                    return code, k, ""
-                if not (np.all(np.isfinite(x_free)) and np.all(np.isfinite(q))):
-                    return NONFINITE_STATE, k, ""
-                first = counters[1] == 0
-                code, residual, iters, amb, msg = solver.solve(W, q, bounds_rows, r, lam_i, mode_i, first, key)
-                counters[1] = 1
-                total += iters
-                if code != OK:
-                    return code, k, msg
-                x_new = x_free + H @ lam_i
-                xmax = float(np.max(np.abs(x_new)))
-                if not np.isfinite(xmax):
-                    return NONFINITE_STATE, k, ""
-                dx = float(np.max(np.abs(x_new - xi)))
-                xi = x_new
-                if provider.linear or max_newton == 1 or dx <= newton_tol * (1.0 + xmax):
-                    converged = True
-                    break
-            if not converged:
-                return NEWTON, k, f"last |dx| = {dx:.3e}"
-            x[:], lam[:], mode[:] = xi, lam_i, mode_i
-            if rec.wants(k + 1):
-                rec.store(x, lam, provider.output(tk1, x, lam, inputs), mode, residual, total, it, amb)
-    return OK, n_steps, ""
+        for k in range(k0, min(k1, k_end)):
+            if deadline is not None and k % 64 == 0 and k > 0 and time.perf_counter() > deadline:
+                return TIME_LIMIT, k, ""
+            try:
+                code, msg = _step(provider, solver, grid, k, k0, rows, bounds_rows, input_rows, newton_tol,
+                                  max_newton, rec, x, lam, mode, counters, events)
+            except ProblemError as exc:
+                return MODEL_ERROR, k, exc
+            if code != OK:
+                return code, (k + 1 if code == EVENTS_PENDING else k), msg
+    return OK, k_end, ""
+
+
+def _step(provider, solver, grid, k, k0, rows, bounds_rows, input_rows, newton_tol, max_newton, rec, x, lam, mode,
+          counters, events):
+    """Step ``k`` of :func:`run`: the Newton loop of the step, the events, the record; ``(code, message)``."""
+    n_steps = grid.n_steps
+    tk = grid.t0 + k * grid.h
+    tk1 = grid.t1 if k == n_steps - 1 else grid.t0 + (k + 1) * grid.h
+    hk = tk1 - tk
+    r = k - k0 if rows > 1 else 0
+    inputs = input_rows(k - k0)
+    explicit = provider.begin(tk, hk, x)
+    xi, lam_i, mode_i = x.copy(), lam.copy(), mode.copy()
+    total, converged, it = 0, False, 0
+    while it < max_newton:
+        it += 1
+        with np.errstate(over="ignore", invalid="ignore"):
+            code, x_free, H, W, q, key = provider.linearise(k, tk, tk1, hk, x, xi, lam_i, explicit, inputs)
+        if code != OK:
+            return code, ""
+        if not (np.all(np.isfinite(x_free)) and np.all(np.isfinite(q))):
+            return NONFINITE_STATE, ""
+        first = counters[1] == 0
+        code, residual, iters, amb, msg = solver.solve(W, q, bounds_rows, r, lam_i, mode_i, first, key)
+        counters[1] = 1
+        total += iters
+        if code != OK:
+            return code, msg
+        x_new = x_free + H @ lam_i
+        xmax = float(np.max(np.abs(x_new)))
+        if not np.isfinite(xmax):
+            return NONFINITE_STATE, ""
+        dx = float(np.max(np.abs(x_new - xi)))
+        xi = x_new
+        if provider.linear or max_newton == 1 or dx <= newton_tol * (1.0 + xmax):
+            converged = True
+            break
+    if not converged:
+        return NEWTON, f"last |dx| = {dx:.3e}"
+    happened = events.step(k, tk1, x, xi) if events is not None else 0
+    if happened < 0:
+        return NONFINITE_EVENT, ""
+    x[:], lam[:], mode[:] = xi, lam_i, mode_i
+    if rec.wants(k + 1):
+        rec.store(x, lam, provider.output(tk1, x, lam, inputs), mode, residual, total, it, amb)
+    return (EVENTS_PENDING if happened > 0 else OK), ""

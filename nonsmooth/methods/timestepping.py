@@ -27,6 +27,14 @@ then iterated to ``‖Δx‖∞ ≤ newton_tol (1 + ‖x‖∞)`` with an unchan
 
 The grid is ``t_k = t0 + k h``; the last step is shortened to land on ``t1``.
 
+**Continuous extension, output times, events.** Between ``t_k`` and ``t_{k+1}``
+the scheme's state is the linear interpolant of ``x_k`` and ``x_{k+1}``;
+``t_eval`` reports it at any times, and user events (:mod:`nonsmooth.events`)
+are evaluated after every step inside the loop — in the compiled loop as
+compiled functions — and located on that interpolant, so an event time is
+within ``O(h)`` of the exact one (the scheme's own accuracy; halving ``h``
+halves the error on a transversal crossing).
+
 **Two loops, one step.** The compiled loop (:mod:`nonsmooth.methods.compiled`)
 runs LTI systems, and nonlinear systems whose functions are numba functions,
 with the built-in one-step solve (closed form for ``m = 1``; previous mode,
@@ -39,13 +47,15 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
-from .._validate import positive, positive_int
+from .._validate import fits_in_memory, positive, positive_int
 from ..backends import get_backend
 from ..errors import ProblemError, SolverError
+from ..events import EventLog, crossed, evaluate, locate, normalise_events
 from ..onestep import DEFAULT_TOL
 from ..results import RunStatus, SimulationResult
 from . import compiled as core
@@ -65,7 +75,13 @@ OUTCOMES = {
     core.NEWTON: (RunStatus.NEWTON_FAILED, "Newton did not converge"),
     core.NONFINITE_STATE: (RunStatus.NONFINITE, "the state became NaN or inf (the run diverged)"),
     core.NONFINITE_MODEL: (RunStatus.NONFINITE, "a model function returned NaN or inf"),
+    core.NONFINITE_EVENT: (RunStatus.NONFINITE, "an event function returned NaN or inf"),
+    core.MODEL_ERROR: (RunStatus.MODEL_ERROR, "a model function failed"),
+    core.TIME_LIMIT: (RunStatus.TIME_LIMIT, "the wall-clock limit time_limit was reached"),
+    core.MAX_STEPS: (RunStatus.MAX_STEPS, "the step cap max_steps was reached before t1"),
 }
+#: Steps per call of the compiled loop when a wall-clock limit is set (the clock is read between calls).
+TIME_SLICE = 1 << 16
 
 
 @dataclass(frozen=True)
@@ -92,13 +108,17 @@ class Grid:
         return float(self.time(self.n_steps) - self.time(self.n_steps - 1))
 
 
-def save_indices(grid: Grid, save_every: int, save_at) -> tuple[np.ndarray, np.ndarray | None]:
-    """Step indices whose state is kept, and (for ``save_at``) the requested times."""
+def save_indices(grid: Grid, save_every: int, t_eval) -> tuple[np.ndarray, np.ndarray | None]:
+    """Step indices whose state is kept, and (for ``t_eval``) the requested times."""
     K = grid.n_steps
-    if save_at is not None:
-        times = np.asarray(save_at, dtype=float).ravel()
-        if times.size == 0 or np.any(times < grid.t0) or np.any(times > grid.t1) or np.any(np.diff(times) < 0):
-            raise ProblemError(f"save_at must be non-decreasing times inside t_span = ({grid.t0}, {grid.t1})")
+    if t_eval is not None:
+        try:
+            times = np.asarray(t_eval, dtype=float).ravel()
+        except (TypeError, ValueError):
+            raise ProblemError(f"t_eval must be an array of times, got {type(t_eval).__name__}") from None
+        if (times.size == 0 or not np.all(np.isfinite(times)) or np.any(times < grid.t0) or np.any(times > grid.t1)
+                or np.any(np.diff(times) < 0)):
+            raise ProblemError(f"t_eval must be non-decreasing finite times inside t_span = ({grid.t0}, {grid.t1})")
         k = np.clip(np.floor((times - grid.t0) / grid.h + 1e-9).astype(np.int64), 0, K)
         idx = np.unique(np.concatenate([k, np.minimum(k + 1, K)]))
         return idx, times
@@ -111,6 +131,18 @@ def save_indices(grid: Grid, save_every: int, save_at) -> tuple[np.ndarray, np.n
 
 class Recorder:
     """The kept steps, in preallocated time-first arrays (what both loops write into)."""
+
+    @staticmethod
+    def nbytes(S: int, n: int, m: int) -> int:
+        """Bytes the arrays of ``S`` kept steps take (x, λ, y, residual, two counters, mode, ambiguity)."""
+        return S * (8 * (n + 2 * m + 3) + m + 1)
+
+    @classmethod
+    def check_fits(cls, grid: Grid, save_every: int, t_eval, n: int, m: int) -> None:
+        """Refuse, before anything is allocated, a run whose kept steps would not fit in memory."""
+        S = 2 * np.size(t_eval) if t_eval is not None else grid.n_steps // max(int(save_every), 1) + 2
+        fits_in_memory(cls.nbytes(S, n, m), f"keeping {S} steps of n = {n} states",
+                       "keep fewer: save_every=k (every k-th step), or t_eval=times (the command line's --save-every)")
 
     def __init__(self, idx: np.ndarray, n: int, m: int):
         S = idx.size
@@ -316,14 +348,103 @@ def choose_loop(system, m, monotone, backend, backend_options, compiled) -> tupl
 # -- the compiled loop -------------------------------------------------------------------------------------
 
 
-def specialised_for(system, m: int) -> core.Specialised:
-    """The compiled loop (and tabulator, batch kernel) of ``system``'s model: built once per model."""
+def specialised_for(system, m: int, events: tuple = ()) -> core.Specialised:
+    """The compiled loop (and tabulator, batch kernel) of ``system``'s model and events: built once per model."""
     bounds = _numba_bounds(system.law)
     has_args = system.args is not None
     if system.is_linear:
-        return core.specialise("lti_scalar" if m == 1 else "lti", {}, has_args=has_args, bounds=bounds)
+        return core.specialise("lti_scalar" if m == 1 else "lti", {}, has_args=has_args, bounds=bounds,
+                               events=events)
     return core.specialise("nonlinear", _model_functions(system), has_args=has_args,
-                           constant_G=system._G_const is not None, bounds=bounds)
+                           constant_G=system._G_const is not None, bounds=bounds, events=events)
+
+
+class StepEvents:
+    """The user events of one time-stepping run (:mod:`nonsmooth.events`), for both loops.
+
+    The values ``g_i(t_k, x_k)`` are carried from step to step; an occurrence in
+    step ``k`` (solve_ivp's crossing rule) is located on the step's linear
+    interpolant ``x(t) = x_k + (t − t_k)/(t_{k+1} − t_k) (x_{k+1} − x_k)``. Several
+    occurrences in one step are logged in time order; the first terminal one
+    that reaches its count ends the run (:attr:`stop`), later ones are dropped.
+    """
+
+    def __init__(self, specs, system, grid: Grid, x0: np.ndarray):
+        self.specs, self.grid, self.args = specs, grid, system.args
+        self.log = EventLog(specs, x0.size)
+        self.values = np.array([evaluate(sp, grid.t0, x0, self.args) for sp in specs], dtype=float)
+        self.directions = np.array([sp.direction for sp in specs], dtype=float)
+        self.terminal = np.array([sp.terminal > 0 for sp in specs], dtype=bool)
+        self.stop: tuple[int, float, np.ndarray] | None = None  #: (step, t, x) of the event that ended the run
+        self.compiled = None  #: the numba dispatchers of the event functions, when the compiled loop runs them
+
+    def _located(self, k, e, g0, g1, xk, xk1):
+        ta, tb = float(self.grid.time(k)), float(self.grid.time(k + 1))
+
+        def state(t):
+            return xk + ((t - ta) / (tb - ta)) * (xk1 - xk)
+
+        t = locate(self.specs[e], ta, tb, g0, g1, state, self.args)
+        return t, state(t)
+
+    def occurred(self, hits) -> bool:
+        """Log the occurrences ``(k, e, g0, g1, x_k, x_{k+1})`` of steps in order; True when the run stops."""
+        found = sorted((self._located(*hit) + (hit[0], hit[1]) for hit in hits), key=lambda r: (r[2], r[0]))
+        for t, x, k, e in found:
+            if self.log.record(e, t, x):
+                self.stop = (k, t, x)
+                return True
+        return False
+
+    def step(self, k, tk1, x_old, x_new) -> int:
+        """The numpy loop's check after step ``k``: 0, 1 (a terminal event ended the run) or −1 (NaN/inf)."""
+        hits = []
+        for e, sp in enumerate(self.specs):
+            try:
+                g1 = float(sp.fn(tk1, x_new) if self.args is None else sp.fn(tk1, x_new, self.args))
+            except Exception as exc:
+                raise ProblemError(f"{sp.name} raised at t = {tk1:.6g} (step {k}): "
+                                   f"{type(exc).__name__}: {exc}") from exc
+            if not math.isfinite(g1):
+                return -1
+            if crossed(self.values[e], g1, self.directions[e]):
+                hits.append((k, e, self.values[e], g1, x_old.copy(), x_new.copy()))
+            self.values[e] = g1
+        return 1 if hits and self.occurred(hits) else 0
+
+    def state(self, n: int) -> core.EventState:
+        """The compiled loop's :data:`~nonsmooth.methods.compiled.EventState`."""
+        return core.event_state(self.values, self.directions, self.terminal, n)
+
+    def drain(self, ev: core.EventState) -> bool:
+        """Log the compiled loop's buffered occurrences and empty the buffer; True when the run stops."""
+        c = int(ev.count[0])
+        ev.count[0] = 0
+        hits = [(int(ev.k[i]), int(ev.which[i]), float(ev.g0[i]), float(ev.g1[i]), ev.xk[i].copy(), ev.xk1[i].copy())
+                for i in range(c)]
+        stop = False
+        for k in sorted({h[0] for h in hits}):  # step by step, so a terminal event drops what follows it
+            if self.occurred([h for h in hits if h[0] == k]):
+                stop = True
+                break
+        return stop
+
+
+def compiled_events(specs, system, t0: float, x0: np.ndarray) -> tuple[tuple, str]:
+    """The event functions as numba dispatchers for the compiled loop, or ``((), why not)``.
+
+    A plain Python event function is compiled with ``numba.njit`` and called once at ``(t0, x0)``.
+    """
+    out = []
+    for sp in specs:
+        try:
+            fn = core._as_numba(sp.fn, sp.name)
+            float(fn(t0, x0) if system.args is None else fn(t0, x0, system.args))
+        except Exception as exc:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+            return (), f"{sp.name} cannot be compiled by numba ({type(exc).__name__}: {first[:120]})"
+        out.append(fn)
+    return tuple(out), ""
 
 
 def step_data(system, grid: Grid, theta: float, sign: np.ndarray, m: int):
@@ -348,32 +469,66 @@ def step_options(system, theta, tol, newton, newton_tol, max_newton) -> core.Ste
     return core.StepOptions(float(theta), float(tol), float(newton_tol), int(max_it))
 
 
-def _run_compiled(system, x0, grid, theta, tol, newton, newton_tol, max_newton, rec, m):
+def _tail(tab: core.Tables, offset: int) -> core.Tables:
+    """The chunk's tables from its row ``offset`` on (to resume a chunk in the middle)."""
+    if offset == 0:
+        return tab
+    lb, ub, slb, sub, a, e = tab
+    if lb.shape[0] > 1:
+        lb, ub, slb, sub = lb[offset:], ub[offset:], slb[offset:], sub[offset:]
+    if a.shape[0] > 0:
+        a, e = a[offset:], e[offset:]
+    return core.Tables(lb, ub, slb, sub, a, e)
+
+
+def _run_compiled(system, x0, grid, opts, rec, m, events, k_end, deadline):
+    """The compiled loop over the chunks; returns ``(code, step, compile_time, stats)``.
+
+    Calls are cut at ``k_end`` (the step cap), every :data:`TIME_SLICE` steps when a
+    ``deadline`` (``time.perf_counter`` value) is set, and resumed after the event
+    buffer has been drained.
+    """
     t_c = time.perf_counter()
-    loop, tabulate, _ = specialised_for(system, m)
+    loop, tabulate, _ = specialised_for(system, m, events.compiled if events else ())
     tables = StepTables(system, m, grid, tabulate)
-    data = step_data(system, grid, theta, tables.sign, m)
+    data = step_data(system, grid, opts.theta, tables.sign, m)
     p = np.empty(0) if system.args is None else np.ascontiguousarray(system.args, dtype=float)
-    opts = step_options(system, theta, tol, newton, newton_tol, max_newton)
     core_grid = core.StepGrid(float(grid.t0), float(grid.h), float(grid.t1), int(grid.n_steps))
     carry = core.Carry(np.ascontiguousarray(x0, dtype=float).copy(), np.zeros(m), np.zeros(m, dtype=np.int8),
                        np.zeros(4, dtype=np.int64))
     carry.counters[core.COUNT_POS] = rec.pos
     record = rec.as_record()
+    ev = events.state(x0.size) if events else core.no_events(x0.size)
     compile_time = None
-    code, step = core.OK, grid.n_steps
+    code, step = core.OK, 0
     summ = np.empty(0)
     for k0, k1, tab in tables.compiled_chunks():
-        if compile_time is None:
-            compile_time = core.warm_up(loop, k0, k1, core_grid, opts, data, p, tab, carry, record, summ)
-            compile_time = time.perf_counter() - t_c if compile_time else 0.0
-        code, step = loop(k0, k1, core_grid, opts, data, p, tab, carry, record, summ)
+        if k0 >= k_end:
+            break
+        k1 = min(k1, k_end)
+        a = k0
+        while a < k1 and code == core.OK:
+            b = min(k1, a + TIME_SLICE) if deadline is not None else k1
+            args = (a, b, core_grid, opts, data, p, _tail(tab, a - k0), carry, record, summ, ev)
+            if compile_time is None:
+                compile_time = core.warm_up(loop, *args)
+                compile_time = time.perf_counter() - t_c if compile_time else 0.0
+            code, step = loop(*args)
+            if code == core.EVENTS_PENDING:
+                if events.drain(ev):
+                    break
+                code = core.OK
+            a = step
+            if code == core.OK and deadline is not None and a < k_end and time.perf_counter() > deadline:
+                code = core.TIME_LIMIT
         if code != core.OK:
             break
+    if code == core.OK and events:
+        events.drain(ev)
     rec.pos = int(carry.counters[core.COUNT_POS])
     stats = {"previous_mode_held": int(carry.counters[core.COUNT_GUESS_HELD]),
              "lemke_calls": int(carry.counters[core.COUNT_LEMKE])}
-    return code, int(step), "", compile_time or 0.0, stats
+    return code, int(step), compile_time or 0.0, stats, carry
 
 
 def check_model(system, x0, t0):
@@ -411,11 +566,15 @@ def simulate_timestepping(
     tol: float = DEFAULT_TOL,
     compiled: bool | None = None,
     save_every: int = 1,
-    save_at=None,
+    t_eval=None,
+    events=None,
     newton: str = "full",
     newton_tol: float = 1e-10,
     max_newton: int = 25,
+    max_steps: int | None = None,
+    time_limit: float | None = None,
     throw: bool = True,
+    save_at=None,
 ) -> SimulationResult:
     """Time-stepping simulation (see the module docstring for the scheme).
 
@@ -444,17 +603,33 @@ def simulate_timestepping(
         ``False``: the numpy loop.
     save_every : int
         Keep every k-th step (the last is always kept).
-    save_at : array_like, optional
-        Times at which to report the state (linear interpolation of the grid
-        states, the natural continuous extension of the scheme); overrides
-        ``save_every``.
+    t_eval : array_like, optional
+        Times at which to report the state (the linear interpolant of the grid
+        states, the scheme's continuous extension); overrides ``save_every``.
+    events : callable or sequence of callables, optional
+        User events ``g(t, x)`` (``g(t, x, p)`` with ``args``) with
+        :func:`scipy.integrate.solve_ivp`'s ``terminal`` and ``direction``
+        attributes (:mod:`nonsmooth.events`): evaluated after every step in the
+        loop that runs (compiled as numba functions in the compiled loop; a
+        function numba cannot compile sends the run to the numpy loop, or is an
+        error with ``compiled=True``), located within ``O(h)`` on the step's
+        interpolant. The result's ``t_events``/``x_events`` hold one array per
+        function; a terminal event ends the run there (status ``terminated``).
     newton : {"full", "once"}
         Nonlinear systems: Newton to convergence, or one linearization per step.
     newton_tol, max_newton
         Newton tolerance on ``‖Δx‖∞ / (1 + ‖x‖∞)`` and its iteration cap.
+    max_steps : int, optional
+        Stop after this many steps if ``t1`` is not reached: status ``max_steps``, ``success`` false, the
+        partial result (returned, not raised, whatever ``throw``).
+    time_limit : float, optional
+        Wall-clock seconds for the stepping: status ``time_limit``, as for ``max_steps``.
     throw : bool
-        Raise :class:`~nonsmooth.SolverError` when a step fails (default);
-        ``False`` returns the partial result with ``success=False``.
+        Raise :class:`~nonsmooth.SolverError` when a step fails (default; the
+        model's own :class:`~nonsmooth.ProblemError` when one of its functions
+        raised); ``False`` returns the partial result with ``success=False``.
+    save_at : array_like, optional
+        Deprecated alias of ``t_eval``.
 
     Returns
     -------
@@ -465,6 +640,12 @@ def simulate_timestepping(
         loop), the compile time and, for m > 1 compiled, how often the previous
         step's mode was the solution.
     """
+    if save_at is not None:
+        if t_eval is not None:
+            raise ProblemError("give t_eval or its deprecated alias save_at, not both")
+        warnings.warn("save_at is deprecated: use t_eval (the name of scipy and of every method here)",
+                      DeprecationWarning, stacklevel=3)
+        t_eval = save_at
     h = positive(h, "h")
     try:
         theta = float(theta)
@@ -477,6 +658,13 @@ def simulate_timestepping(
     tol = positive(tol, "tol")
     newton_tol = positive(newton_tol, "newton_tol")
     max_newton = positive_int(max_newton, "max_newton")
+    if max_steps is not None:
+        max_steps = positive_int(max_steps, "max_steps")
+    if time_limit is not None:
+        time_limit = positive(time_limit, "time_limit")
+    if throw not in (True, False):
+        raise ProblemError(f"throw must be True or False, got {throw!r}")
+    specs = normalise_events(events)
     if not hasattr(system, "dimensions"):
         raise ProblemError(f"system must be a LinearSystem or NonlinearSystem, got {type(system).__name__}")
     if compiled not in (None, True, False):
@@ -485,21 +673,36 @@ def simulate_timestepping(
     if h > (t_span[1] - t_span[0]):
         raise ProblemError(f"h = {h} exceeds the length of t_span = {t_span}")
     grid = Grid.build(t_span, h)
-    idx, save_times = save_indices(grid, save_every, save_at)
-    rec = Recorder(idx, n, m)
+    k_end = grid.n_steps if max_steps is None else min(grid.n_steps, max_steps)
+    positive_int(save_every, "save_every")
+    Recorder.check_fits(grid, save_every, t_eval, n, m)
+    idx, save_times = save_indices(grid, save_every, t_eval)
     monotone = system.law_arrays(m, grid.t0).monotone
     use_compiled, reason = choose_loop(system, m, monotone, backend, backend_options, compiled)
+    step_events = StepEvents(specs, system, grid, x0) if specs else None
+    if use_compiled and step_events:
+        step_events.compiled, why = compiled_events(specs, system, grid.t0, x0)
+        if why:
+            if compiled:
+                raise ProblemError(f"compiled=True is not possible here: {why}")
+            use_compiled, reason = False, why + "; numba functions run compiled"
     if use_compiled and not system.is_linear:
         check_model(system, x0, grid.t0)
+    rec = Recorder(idx, n, m)
     if rec.wants(0):
         y0 = system.g_at(grid.t0, x0) if not system.is_linear else system.C @ x0 + system.input_e(grid.t0)
         rec.store(x0, np.full(m, np.nan), y0, np.zeros(m, np.int8), 0.0, 0, 0, False)
 
     wall = time.perf_counter()
+    deadline = None if time_limit is None else wall + time_limit
     extras: dict = {"h": h, "theta": theta, "loop": "compiled" if use_compiled else "numpy"}
+    failure = None
     if use_compiled:
-        code, step, msg, compile_time, stats = _run_compiled(system, x0, grid, theta, tol, newton, newton_tol,
-                                                             max_newton, rec, m)
+        opts = step_options(system, theta, tol, newton, newton_tol, max_newton)
+        code, step, compile_time, stats, carry = _run_compiled(system, x0, grid, opts, rec, m, step_events, k_end,
+                                                               deadline)
+        x_end, lam_end, mode_end = carry.x, carry.lam, carry.mode
+        msg = ""
         backend_name = "closed_form (compiled)" if m == 1 else "lemke (compiled)"
         extras["compile_time"] = compile_time
         if m > 1:
@@ -511,22 +714,35 @@ def simulate_timestepping(
                                      tables.sign)
         provider = (stepping.LTIProvider(system, grid, theta) if system.is_linear
                     else stepping.NewtonProvider(system, m, theta))
-        x, lam, mode = x0.astype(float).copy(), np.zeros(m), np.zeros(m, dtype=np.int8)
+        x_end, lam_end, mode_end = x0.astype(float).copy(), np.zeros(m), np.zeros(m, dtype=np.int8)
         max_it = 1 if (system.is_linear or newton == "once") else max_newton
-        code, step, msg = stepping.run(provider, solver, tables, grid, theta, newton_tol, max_it, rec, x, lam,
-                                       mode, np.zeros(2, dtype=np.int64))
+        code, step, msg = stepping.run(provider, solver, tables, grid, theta, newton_tol, max_it, rec, x_end, lam_end,
+                                       mode_end, np.zeros(2, dtype=np.int64), events=step_events, k_end=k_end,
+                                       deadline=deadline)
+        if code == core.MODEL_ERROR:
+            failure, msg = msg, str(msg)
         backend_name = solver.name
     wall = time.perf_counter() - wall
+    if code == core.OK and k_end < grid.n_steps:
+        code, step = core.MAX_STEPS, k_end
 
-    success = code == core.OK
+    terminated = code == core.EVENTS_PENDING
+    success = code == core.OK or terminated
     status, message = RunStatus.SUCCESS, ""
-    if not success:
+    if terminated:
+        status, message = RunStatus.TERMINATED, step_events.log.stop_message()
+    elif not success:
         status, what = OUTCOMES[code]
-        t_fail = float(grid.time(step + 1))
-        message = f"step {step} (t = {t_fail:.6g}): {what}" + (f" ({msg})" if msg else "")
+        if code in (core.TIME_LIMIT, core.MAX_STEPS):
+            message = f"after step {step} (t = {float(grid.time(step)):.6g}): {what}"
+            message += f" ({time_limit:g} s)" if code == core.TIME_LIMIT else f" ({max_steps} steps)"
+        else:
+            message = f"step {step} (t = {float(grid.time(step + 1)):.6g}): {what}" + (f" ({msg})" if msg else "")
         if code == core.NEWTON:
             message += f" in {max_newton} iterations"
-        if throw:
+        if throw and code not in (core.TIME_LIMIT, core.MAX_STEPS):  # limits the caller set: the partial run
+            if failure is not None:
+                raise failure
             raise SolverError(f"time-stepping failed: {message} (pass throw=False for the partial result)")
     S = rec.pos
     t = np.asarray(grid.time(rec.idx[:S]), dtype=float)
@@ -535,12 +751,50 @@ def simulate_timestepping(
     if S > 1 and rec.idx[0] == 0:  # λ and the mode are undefined at t0: report the first step's there
         fields["lam"][0] = fields["lam"][1]
         fields["mode"][0] = fields["mode"][1]
-    if save_times is not None and success:
-        t, fields = interpolate(save_times, t, fields)
+    if terminated:
+        t, fields = _end_at_event(system, m, step_events.stop, t, fields, rec, lam_end, mode_end)
+    elif code in (core.TIME_LIMIT, core.MAX_STEPS) and S and rec.idx[S - 1] != step:  # where it stopped
+        t, fields = _with_point(system, m, t, fields, float(grid.time(step)), x_end, lam_end, mode_end)
+    if save_times is not None and t.size:
+        t, fields = interpolate(save_times[save_times <= t[-1]], t, fields)
+    n_taken = grid.n_steps if code == core.OK else int(step)
     return SimulationResult(
         t=t, success=success, status=status, message=message, method="timestepping", backend=backend_name,
-        n_steps=grid.n_steps if success else int(step), wall_time=wall, extras=extras, **fields,
+        n_steps=n_taken, wall_time=wall, extras=extras,
+        t_events=step_events.log.t_events() if step_events else (),
+        x_events=step_events.log.x_events() if step_events else (), **fields,
     )
+
+
+def _end_at_event(system, m, stop, t, fields, rec, lam_end, mode_end):
+    """The kept steps up to the terminal event's time, and the event's point ``(t*, x*)`` appended.
+
+    ``x*`` is on the step's interpolant; λ and the mode are those of the step in which the event occurred;
+    its residual and counters are the step's when it was kept.
+    """
+    k, t_stop, x_stop = stop
+    keep = t < t_stop
+    step_kept = rec.pos > 0 and rec.idx[rec.pos - 1] == k + 1
+    stats = {name: fields[name][-1] for name in _STATS} if step_kept else None
+    return _with_point(system, m, t[keep], {name: v[keep] for name, v in fields.items()}, t_stop, x_stop, lam_end,
+                       mode_end, stats)
+
+
+#: The per-step statistics of a kept step.
+_STATS = ("residual", "iterations", "newton_iterations", "ambiguous")
+
+
+def _with_point(system, m, t, fields, t_new, x_new, lam, mode, stats=None):
+    """``(t, fields)`` with the point ``(t_new, x_new)`` appended.
+
+    ``y = g(t, x) + D λ``; the step's statistics are ``stats`` (residual NaN and counters 0 when not known).
+    """
+    lam = np.asarray(lam, dtype=float).copy()
+    point = dict(x=x_new, lam=lam, y=np.atleast_1d(system.g_at(t_new, x_new)) + system.D_matrix(m) @ lam, mode=mode,
+                 **(stats or dict(residual=np.nan, iterations=0, newton_iterations=0, ambiguous=False)))
+    out = {name: np.concatenate([v, np.asarray(point[name], dtype=v.dtype).reshape((1,) + v.shape[1:])])
+           for name, v in fields.items()}
+    return np.append(t, t_new), out
 
 
 def interpolate(times, t, fields):
