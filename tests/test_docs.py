@@ -100,7 +100,7 @@ WRITES = {"docs/first_hour.md": {"oscillator.png", "oscillator.npz", "oscillator
 @pytest.mark.parametrize("page", [pytest.param(page, marks=needs_source(page))
                                   for page in ["README.md", "docs/getting_started.md", "docs/systems.md",
                                                "docs/first_hour.md", "docs/batch.md", "docs/results.md",
-                                               "docs/event.md"]])
+                                               "docs/event.md", "docs/timestepping.md"]])
 def test_code_examples_in_pages_run(page, tmp_path, monkeypatch):
     """Every ```python block of the page, in order, in one namespace (in a scratch directory)."""
     import matplotlib
