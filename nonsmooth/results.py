@@ -250,6 +250,9 @@ class SimulationResult:
             f"final t     {self.t[-1]:.6g}",
             f"final x     {np.array2string(self.x[-1], precision=6)}",
         ]
+        if self.t_events:
+            names = self.meta.get("events") or [f"events[{i}]" for i in range(len(self.t_events))]
+            lines.append("user events " + ", ".join(f"{len(te)} × {name}" for te, name in zip(self.t_events, names)))
         if self.extras.get("expectation"):
             lines.append(f"WARNING     {self.extras['expectation']}")
         return "\n".join(lines)

@@ -116,6 +116,11 @@ def test_sol_after_a_terminal_event_ends_at_the_event(watt):
         res.sol(res.t_events[0][0] + 1e-3)
 
 
+def test_summary_counts_the_user_events(event_run, stepped):
+    assert f"user events {event_run.t_events[0].size} × events[0] (y2_level)" in event_run.summary()
+    assert "user events" not in stepped.summary()
+
+
 # -- metadata ---------------------------------------------------------------------------------
 
 def test_meta_says_how_to_rerun(stepped, event_run):
