@@ -7,7 +7,8 @@
     nonsmooth simulate NAME [options]       simulate and print a summary
     nonsmooth backends                      one-step backends: installed?, what they accept
     nonsmooth compare NAME [options]        every backend on one problem, one table
-    nonsmooth sweep NAME --grid k=a:b:n     a problem over a parameter grid (region map with --plot)
+    nonsmooth sweep NAME --grid k=a:b:n     a problem over a parameter grid in batches (--store resumes,
+                                            --scheduler runs on Dask, --plot draws the region map)
     nonsmooth figures OUTDIR                regenerate the paper's figures
     nonsmooth demo [--out DIR]              the paper's three systems, figures and backend table
 
@@ -39,7 +40,6 @@ import numpy as np
 
 from .errors import NonsmoothError, ProblemError
 from .results import write_result
-from .sweep import OUTCOMES
 
 PROG = "nonsmooth"
 
@@ -723,26 +723,39 @@ def cmd_sweep(args) -> int:
     from .sweep import sweep
 
     grid = parse_grid(args.grid)
-    if args.plot and len(grid) != 2:  # before the runs, not after them
-        raise ProblemError(f"--plot draws a region map of two swept parameters; this sweep has {len(grid)}")
-    _check_outputs(args, "sweep")
     p = get_problem(args.name)
+    outcome = args.outcome or ("classify" if p.facts.get("classify") else "final_state")
+    if outcome == "classify" and not p.facts.get("classify"):
+        raise ProblemError(f"problem {p.name!r} has no classifier; use --outcome final_state")
+    swept = [k for k, v in grid.items() if v.size > 1]
+    if args.plot and (len(swept) != 2 or outcome != "classify"):  # before the runs, not after them
+        raise ProblemError("--plot draws a classifier's region map over two swept parameters; this sweep has "
+                           f"{len(swept)} swept ({', '.join(swept) or 'none'}) and outcome {outcome}")
+    _check_outputs(args, "sweep")
+    if args.store and os.path.exists(args.store) and not os.path.isdir(args.store):
+        raise ProblemError(f"--store {args.store!r} is a file; give a directory (a zarr store)")
     t0, t1 = _span(args, p)
     step, _ = _step_defaults(args, p, (t0, t1))
-    h = step["h"]
-    opts = {"h": h, "theta": step["theta"], "backend": args.backend or "auto", "t_span": (t0, t1)}
-    print(f"{p.name}: sweeping {' × '.join(f'{k} ({v.size})' for k, v in grid.items())}, outcome {args.outcome}, "
-          f"h = {h:g}, t_span = {_format_value((t0, t1))}, executor {args.executor}")
-    with Progress(f"sweeping {p.name} ({int(np.prod([v.size for v in grid.values()]))} runs)"):
-        res = sweep(args.name, grid, simulate_options=opts, outcome=OUTCOMES[args.outcome], executor=args.executor)
+    opts = {"h": step["h"], "theta": step["theta"], "t_span": (t0, t1)}
+    if args.summary_from is not None:
+        opts["summary_from"] = args.summary_from
+    points = int(np.prod([v.size for v in grid.values()]))
+    print(f"{p.name}: sweeping {' × '.join(f'{k} ({v.size})' for k, v in grid.items())} = {points} points, "
+          f"outcome {outcome}, h = {step['h']:g}, theta = {step['theta']:g}, t_span = {_format_value((t0, t1))}"
+          + (f", store {args.store}" if args.store else "") + (f", scheduler {args.scheduler}" if args.scheduler
+                                                                 else ""))
+    res = sweep(args.name, grid, simulate_options=opts, outcome=outcome, store=args.store,
+                chunk_size=args.chunk_size, client=args.scheduler)
     names = list(res.names)
+    cells = res.categories() if res.labels is not None else None
     rows = []
-    for idx in np.ndindex(res.outcomes.shape):
+    for idx in np.ndindex(res.shape):
         point = [f"{res.values[a][i]:g}" for a, i in enumerate(idx)]
-        value = res.failures.get(idx, res.outcomes[idx])
-        rows.append([*point, str(value) if idx not in res.failures else f"failed: {value}"])
-    print(_table(rows, [*names, "outcome"]))
-    print(f"\n{len(rows)} runs in {res.wall_time:.1f} s, {len(res.failures)} failed")
+        value = cells[idx] if cells is not None else " ".join(f"{v:.6g}" for v in np.atleast_1d(res.outcomes[idx]))
+        rows.append([*point, value, res.failures.get(idx, "")])
+    if len(rows) <= 50:
+        print(_table([r[:-1] + ([f"failed: {r[-1]}"] if r[-1] else []) for r in rows], [*names, "outcome"]))
+    print(res.summary())
     if args.out:
         path = os.fspath(args.out)
         if os.path.dirname(path):
@@ -751,18 +764,17 @@ def cmd_sweep(args) -> int:
 
         with open(path, "w", encoding="utf-8", newline="") as fh:
             writer = csv.writer(fh)
-            writer.writerow([*names, "outcome"])
+            writer.writerow([*names, "outcome", "failure"])
             writer.writerows(rows)
         print(f"wrote {path}")
     if args.plot:
         _use_agg()
         from . import plot
 
-        out = np.empty(res.outcomes.shape, dtype=object)
-        for idx in np.ndindex(out.shape):
-            out[idx] = "failed" if idx in res.failures else res.outcomes[idx]
-        fig = plot.region_map(out.T, res.values[0], res.values[1], xlabel=names[0], ylabel=names[1],
-                              title=f"{p.name}: {args.outcome}")
+        axes = [names.index(k) for k in swept]
+        cats = np.moveaxis(res.categories(), axes, [0, 1]).reshape(res.shape[axes[0]], res.shape[axes[1]], -1)[..., 0]
+        fig = plot.region_map(cats.T, res.values[axes[0]], res.values[axes[1]], xlabel=swept[0], ylabel=swept[1],
+                              title=f"{p.name}: {outcome}", order=[*res.labels, "chunk failed"])
         print(f"wrote {plot.save(fig, args.plot)}")
     return 0 if not res.failures else 1
 
@@ -839,10 +851,12 @@ def build_parser() -> argparse.ArgumentParser:
     force_arg(p)
     p.set_defaults(func=cmd_compare)
 
-    p = sub.add_parser("sweep", help="run a problem over a grid of parameters",
-                       description="Run the time-stepping of a problem over the Cartesian product of parameter "
-                                   "values and print one outcome per point; with two parameters, --plot draws "
-                                   "the region map.")
+    p = sub.add_parser("sweep", help="run a problem over a grid of parameters, in batches",
+                       description="Run the compiled time-stepping of a problem over the Cartesian product of "
+                                   "parameter values in chunked batches and print the outcomes (the problem's "
+                                   "classifier when it has one, else the final states); --store keeps the sweep "
+                                   "in a zarr directory and resumes it, --scheduler runs the chunks on a Dask "
+                                   "cluster, --plot draws the region map of two swept parameters.")
     p.add_argument("name", help="problem name (see 'nonsmooth list')")
     p.add_argument("--grid", "-g", action="append", metavar="NAME=SPEC", required=True,
                    help="a swept parameter, repeatable: NAME=START:STOP:NUM (linspace) or NAME=V1,V2,... "
@@ -850,13 +864,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--t-end", type=float, help="end time (default: the problem's)")
     p.add_argument("--h", type=float, help=f"time step (default: the problem's, else span / {DEFAULT_STEPS})")
     p.add_argument("--theta", type=float, help="θ of the θ-method (default: the problem's, else 1)")
-    p.add_argument("--backend", help="one-step backend (default: auto)")
-    p.add_argument("--outcome", choices=tuple(OUTCOMES), default="regime",
-                   help="what to record per run: regime (settled/moving and final mode; default), settled, "
-                        "mode (final mode of the first law component), status")
-    p.add_argument("--executor", choices=("serial", "processes"), default="serial",
-                   help="run the points serially (default) or in local processes")
-    p.add_argument("--out", metavar="FILE.csv", help="write the outcomes as CSV")
+    p.add_argument("--summary-from", type=float, help="classify over t >= this time (default: the last tenth of "
+                                                      "the run)")
+    p.add_argument("--outcome", choices=("classify", "final_state"),
+                   help="what to record per point: classify (the problem's classifier; the default when it has "
+                        "one) or final_state")
+    p.add_argument("--store", metavar="DIR.zarr", help="keep the sweep in this zarr directory, chunk by chunk; "
+                                                       "run again with the same arguments to resume it")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="run the chunks on this Dask scheduler "
+                                                          "(e.g. tcp://10.0.0.5:8786)")
+    p.add_argument("--chunk-size", type=int, help="points per batch (default: 2048, or the store's)")
+    p.add_argument("--out", metavar="FILE.csv", help="write the outcomes as CSV (one row per point)")
     p.add_argument("--plot", metavar="FILE.png", help="region map (two swept parameters; needs matplotlib)")
     force_arg(p)
     p.set_defaults(func=cmd_sweep)

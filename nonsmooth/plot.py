@@ -580,7 +580,8 @@ def backend_comparison(comparison, *, title: str | None = None):
 
 
 def region_map(outcomes, x, y, *, ax=None, labels: Mapping[Any, str] | None = None, xlabel: str = "",
-               ylabel: str = "", title: str | None = None, colors: Mapping[Any, str] | None = None):
+               ylabel: str = "", title: str | None = None, colors: Mapping[Any, str] | None = None,
+               order: Sequence[Any] | None = None):
     """Map of a sweep: a 2-D grid of categorical outcomes over two parameters.
 
     Parameters
@@ -590,6 +591,9 @@ def region_map(outcomes, x, y, *, ax=None, labels: Mapping[Any, str] | None = No
     x, y : 1-D arrays of the swept parameter values (increasing)
     labels : mapping outcome -> legend text, optional
     colors : mapping outcome -> colour, optional
+    order : sequence of outcomes, optional
+        The legend's order (e.g. a classifier's labels; outcomes not present are left out, others
+        follow sorted). Default: sorted.
 
     Returns
     -------
@@ -599,7 +603,9 @@ def region_map(outcomes, x, y, *, ax=None, labels: Mapping[Any, str] | None = No
     x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
     if out.ndim != 2 or out.shape != (y.size, x.size):
         raise ProblemError(f"outcomes must have shape (len(y), len(x)) = ({y.size}, {x.size}), got {out.shape}")
-    values = sorted(set(out.ravel().tolist()), key=str)
+    present = set(out.ravel().tolist())
+    values = [v for v in (order or ()) if v in present]
+    values += sorted(present - set(values), key=str)
     index = {v: i for i, v in enumerate(values)}
     codes = np.vectorize(index.__getitem__, otypes=[float])(out)
     from matplotlib.colors import ListedColormap

@@ -7,7 +7,7 @@ import numpy as np
 from nonsmooth._validate import as_vector, check_t_span, positive
 from nonsmooth.errors import ProblemError
 
-__all__ = ["PAPER", "initial_state", "time_span", "positive", "nonnegative", "real"]
+__all__ = ["PAPER", "initial_state", "member_params", "time_span", "positive", "nonnegative", "real"]
 
 #: The paper every problem cites (as in the README): its sections are §9.1–§9.4 of the chapter.
 PAPER = ("Kiseleva, Kuznetsov, Leonov, 'Theory of Differential Inclusions and Its Application in Mechanics', "
@@ -41,3 +41,19 @@ def nonnegative(value, name: str) -> float:
     if val < 0:
         raise ProblemError(f"{name} must be >= 0, got {value!r}")
     return val
+
+
+def member_params(batch, name: str) -> dict[str, np.ndarray]:
+    """Every numeric parameter of problem ``name`` for each member of ``batch``, as ``(N,)`` arrays.
+
+    The batch's varied parameters (``batch.params``) and, for the others, the problem's defaults: what a
+    classifier needs to know each member's equilibria.
+    """
+    from nonsmooth.registry import problem_parameters
+
+    N = batch.size
+    out = {k: np.full(N, float(v)) for k, v in problem_parameters(name).items()
+           if isinstance(v, (int, float)) and not isinstance(v, bool)}
+    for k, v in batch.params.items():
+        out[k] = np.broadcast_to(np.asarray(v, dtype=float), (N,))
+    return out

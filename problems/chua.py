@@ -46,6 +46,38 @@ def equilibria(*, alpha: float, beta: float, gamma: float, m0: float, m1: float)
     return np.array(rows)
 
 
+#: The box of the hidden attractor for the paper's parameters (per component ``(lo, hi)``).
+ATTRACTOR_BOX = ((-3.8395, 3.8395), (-1.6035, 1.6035), (-7.2139, 7.2139))
+#: What the codes of :func:`classify` mean.
+CLASSES = ("origin", "hidden attractor", "diverges", "undecided", "failed")
+#: Beyond this (max norm) a run is diverging: the attractor stays inside ``|x| ≤ 7.3``, the saddle-foci at 6.6.
+DIVERGED = 100.0
+
+
+def classify(batch, tol: float = 1e-2) -> np.ndarray:
+    """Sweep outcome: where each start of a Chua batch goes (codes into :data:`CLASSES`), for the paper's parameters.
+
+    Over the summary window (``summary_from`` on; a sweep's default is the last tenth of the run):
+    0 — origin: within ``tol`` of it throughout; 1 — hidden attractor: inside the attractor's box
+    (5 % margin) throughout, still oscillating (``x1`` spans more than 1); 2 — diverges: the final state
+    beyond :data:`DIVERGED` or not finite; 3 — undecided: none of these by the end of the run;
+    4 — the run failed otherwise.
+    """
+    box = 1.05 * np.array([hi for _, hi in ATTRACTOR_BOX])
+    with np.errstate(invalid="ignore", over="ignore"):
+        reach = np.maximum(np.abs(batch.x_max), np.abs(batch.x_min))
+        finite = np.all(np.isfinite(batch.x_final), axis=1)
+        diverged = ~finite | (np.max(np.abs(np.where(finite[:, None], batch.x_final, 0.0)), axis=1) > DIVERGED)
+        diverged |= np.array([str(st) == "nonfinite" for st in batch.status])
+        origin = batch.success & np.all(reach <= tol, axis=1)
+        hidden = batch.success & np.all(reach <= box, axis=1) & (batch.x_max[:, 0] - batch.x_min[:, 0] > 1.0)
+    codes = np.where(diverged, 2, np.where(origin, 0, np.where(hidden, 1, np.where(batch.success, 3, 4))))
+    return codes.astype(np.int8)
+
+
+classify.labels = CLASSES
+
+
 def expect_hidden_attractor(result) -> str | None:
     """A run from the hidden start should stay on the attractor: away from the origin, inside its box."""
     tail = result.x[result.t >= result.t[0] + 0.8 * (result.t[-1] - result.t[0])]
@@ -110,7 +142,8 @@ def chua(
     -----
     ``problem.facts``: ``equilibria`` (3×3), ``attractor_box`` (per component
     ``(lo, hi)``), ``cycle_period``, ``cycle_crossing``, ``hidden_start``,
-    ``classical_smooth_start``, ``sliding_bound`` (``m0 − m1``). The facts
+    ``classical_smooth_start``, ``sliding_bound`` (``m0 − m1``), ``classify`` (the sweep
+    outcome :func:`classify`: origin / hidden attractor / diverges). The facts
     about the attractor hold for the default parameters only.
     """
     alpha, beta, gamma = real(alpha, "alpha"), real(beta, "beta"), real(gamma, "gamma")
@@ -135,11 +168,12 @@ def chua(
         equations=EQUATIONS,
         facts={
             "equilibria": equilibria(alpha=alpha, beta=beta, gamma=gamma, m0=m0, m1=m1),
-            "attractor_box": ((-3.8395, 3.8395), (-1.6035, 1.6035), (-7.2139, 7.2139)),
+            "attractor_box": ATTRACTOR_BOX,
             "cycle_period": 2.448967,
             "cycle_crossing": (0.0, 1.20876858, 4.67636334),
             "hidden_start": HIDDEN_START,
             "classical_smooth_start": CLASSICAL_SMOOTH_START,
             "sliding_bound": m0 - m1,
+            "classify": classify,
         },
     )

@@ -18,7 +18,7 @@ from nonsmooth.laws import Relay
 from nonsmooth.registry import Problem
 from nonsmooth.systems import NonlinearSystem
 
-from ._common import PAPER, initial_state, nonnegative, positive, real, time_span
+from ._common import PAPER, initial_state, member_params, nonnegative, positive, real, time_span
 
 REFERENCE = (
     PAPER + ", §9.3 'Analytical methods of investigation of discontinuous systems: an example of mathematical "
@@ -177,6 +177,39 @@ def extended_nonlinearity(state, *, gamma: float, a: float, c: float, M: float) 
     return float(-a * y)
 
 
+def equilibria(gamma, a, c) -> np.ndarray:
+    """:func:`equilibrium` for arrays of loads and parameters: rows ``(s, y, x)``, NaN where ``γ ≥ a/2``."""
+    gamma, a, c = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (gamma, a, c)))
+    ok = (gamma >= 0) & (gamma < a / 2)
+    g = np.where(ok & (gamma > 0), gamma, 1.0)
+    s0 = np.where(gamma > 0, c * (a - np.sqrt(np.maximum(0.0, a * a - 4 * g * g))) / (2 * g), 0.0)
+    out = np.stack([s0, -gamma / a, -gamma * s0 / (a * c)], axis=-1)
+    return np.where(ok[..., None], out, np.nan)
+
+
+#: What the codes of :func:`classify` mean.
+CLASSES = ("reaches the γ1 equilibrium", "stuck at s = c", "still moving", "failed")
+
+
+def classify(batch, tol: float = 1e-3) -> np.ndarray:
+    """Sweep outcome: where each member of a drill batch ends (codes into :data:`CLASSES`).
+
+    0 — within ``tol`` (max norm) of its ``γ1`` equilibrium at the end of the run (the paper's theorem
+    and corollary: the load is safe); 1 — stuck: on ``s = c`` at the last step with ``s`` constant (to
+    ``tol``) over the summary window (``summary_from`` on); 2 — neither by the end of the run (still
+    moving: convergence slows down as ``γ1 → a/2``); 3 — the run failed.
+    """
+    p = member_params(batch, "drill")
+    target = equilibria(p["gamma1"], p["a"], p["c"])
+    with np.errstate(invalid="ignore"):
+        reached = np.max(np.abs(batch.x_final - target), axis=1) <= tol
+        stuck = (batch.mode_final[:, 0] == 0) & (batch.x_max[:, 0] - batch.x_min[:, 0] <= tol)
+    return np.where(~batch.success, 3, np.where(reached, 0, np.where(stuck, 1, 2))).astype(np.int8)
+
+
+classify.labels = CLASSES
+
+
 def _expect_end(target, stuck: bool):
     def expect(result) -> str | None:
         if np.max(np.abs(result.x[-1] - target)) > 1e-4:
@@ -246,7 +279,8 @@ def drill(
     ``theorem_conditions`` (dict of the three conditions), ``theorem_holds``,
     ``corollary_conditions`` (the ``γ0 = 0`` case), and the callables
     ``equilibrium(gamma, a, c)``, ``in_sliding_region(state, gamma=, a=, c=, M=)``,
-    ``extended_nonlinearity(state, gamma=, a=, c=, M=)``.
+    ``extended_nonlinearity(state, gamma=, a=, c=, M=)``; ``classify``, the sweep outcome
+    :func:`classify` (``nonsmooth.sweep(..., outcome="classify")``).
     """
     a, c, M = positive(a, "a"), positive(c, "c"), positive(M, "M")
     gamma0, gamma1 = nonnegative(gamma0, "gamma0"), nonnegative(gamma1, "gamma1")
@@ -296,5 +330,6 @@ def drill(
             "equilibrium": equilibrium,
             "in_sliding_region": in_sliding_region,
             "extended_nonlinearity": extended_nonlinearity,
+            "classify": classify,
         },
     )

@@ -38,6 +38,33 @@ def distance_to_rest_segment(y) -> float:
     return float(np.hypot(np.hypot(y1, y3), max(0.0, abs(y2) - 1.0)))
 
 
+#: What the codes of :func:`classify` mean.
+CLASSES = ("approaches the rest segment", "moves away", "undecided", "failed")
+
+
+def classify(batch, factor: float = 0.1) -> np.ndarray:
+    """Sweep outcome: whether each member of a Watt batch goes to the rest segment (codes into :data:`CLASSES`).
+
+    With ``d`` the distance to the segment (:func:`distance_to_rest_segment`): 0 — at the end ``d`` is at most
+    ``factor`` times its value at the start (or below 1e-6); 1 — it is at least its value at the start, or the
+    run blew up; 2 — in between by the end of the run (the approach is geometric, one sliding phase after
+    another, and slows down near ``AB = 1``); 3 — the run failed otherwise.
+    """
+    def distance(y):
+        return np.hypot(np.hypot(y[:, 0], y[:, 2]), np.maximum(0.0, np.abs(y[:, 1]) - 1.0))
+
+    with np.errstate(invalid="ignore", over="ignore"):
+        d0, d1 = distance(batch.extras["x0"]), distance(batch.x_final)
+        blew_up = ~np.isfinite(d1) | np.array([str(st) == "nonfinite" for st in batch.status])
+        near = batch.success & ((d1 <= factor * d0) | (d1 <= 1e-6))
+        away = blew_up | (batch.success & (d1 >= d0) & ~near)
+    codes = np.where(near, 0, np.where(away, 1, np.where(batch.success, 2, 3)))
+    return codes.astype(np.int8)
+
+
+classify.labels = CLASSES
+
+
 def sliding_field(y) -> np.ndarray:
     """Vector field while sliding on ``y1 = 0`` (needs ``|y2| ≤ 1``): ``(0, y3, 0)``, with ``λ = y2``."""
     y = np.asarray(y, dtype=float)
@@ -86,7 +113,7 @@ def watt(*, A: float = 1.5, B: float = 1.1, x0=None, t_span=None) -> Problem:
     -----
     ``problem.facts``: ``andronov_mayer``: bool; ``on_rest_segment(y, tol)``,
     ``distance_to_rest_segment(y)``, ``sliding_field(y)``: callables;
-    ``rest_segment``: its description.
+    ``rest_segment``: its description; ``classify``: the sweep outcome :func:`classify`.
     """
     A, B = real(A, "A"), real(B, "B")
     system = LinearSystem(
@@ -113,5 +140,6 @@ def watt(*, A: float = 1.5, B: float = 1.1, x0=None, t_span=None) -> Problem:
             "on_rest_segment": on_rest_segment,
             "distance_to_rest_segment": distance_to_rest_segment,
             "sliding_field": sliding_field,
+            "classify": classify,
         },
     )

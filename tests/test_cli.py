@@ -120,7 +120,9 @@ def test_simulate_with_named_backend(capsys):
     (["simulate", "watt", "-p", "A=fast"], "A is a number"),
     (["simulate", "watt", "-p", "x0=oops"], "x0"),
     (["compare", "watt", "--out", "x.txt"], "--out must end in .md or .csv"),
-    (["sweep", "stiction", "-g", "alpha=1.1,2", "--plot", "s.png"], "region map of two swept parameters"),
+    (["sweep", "watt", "-g", "A=1.1,2", "--plot", "s.png"], "region map over two swept parameters"),
+    (["sweep", "stiction", "-g", "alpha=1.1,2", "--outcome", "classify"], "'stiction' has no classifier"),
+    (["sweep", "watt", "-g", "A=1,2", "--chunk-size", "0"], "chunk_size must be a positive integer"),
     (["figures", "/tmp/never", "--only", "nope"], "unknown figure(s) 'nope'"),
 ])
 def test_errors_are_one_line_with_nonzero_status(capsys, argv, match):
@@ -232,7 +234,7 @@ def test_existing_outputs_are_refused_without_force(capsys, tmp_path, monkeypatc
         _no_run(m)
         for argv in (["simulate", "watt", "--out", str(npz)], ["simulate", "watt", "--plot", str(png)],
                      ["compare", "watt", "--plot", str(png)],
-                     ["sweep", "stiction", "-g", "alpha=1.1,2", "-g", "k=1", "--plot", str(png)]):
+                     ["sweep", "watt", "-g", "A=1.1,2", "-g", "B=1,2", "--plot", str(png)]):
             code, out, err = run(capsys, *argv)
             assert code == 1 and "exists; pass --force to overwrite it" in err, (argv, err)
     assert npz.read_bytes() == b"mine" and png.read_bytes() == b"mine too"
@@ -276,7 +278,7 @@ def test_missing_matplotlib_is_reported_with_the_install_hint_before_the_run(cap
     monkeypatch.setitem(sys.modules, "matplotlib", None)  # 'import matplotlib' now raises ImportError
     for argv in (["simulate", "watt", "--plot", str(tmp_path / "w.png")],
                  ["compare", "watt", "--plot", str(tmp_path / "c.png")],
-                 ["sweep", "stiction", "-g", "alpha=1.1,2", "-g", "k=1", "--plot", str(tmp_path / "s.png")],
+                 ["sweep", "watt", "-g", "A=1.1,2", "-g", "B=1,2", "--plot", str(tmp_path / "s.png")],
                  ["figures", str(tmp_path / "figs")], ["demo", "--out", str(tmp_path / "demo")]):
         code, out, err = run(capsys, *argv)
         assert code == 1, argv
@@ -359,21 +361,37 @@ def test_console_script_smoke():
     assert proc.returncode == 1 and proc.stderr.startswith("nonsmooth: error: unknown problem") and proc.stdout == ""
 
 
-def test_sweep_prints_outcomes_and_draws_region_map(capsys, tmp_path):
-    # stiction starts at rest with k x1 = 1.25: stuck for alpha = 2 (GLY holds it), slipping for alpha = 1.1
+def test_sweep_classifies_writes_csv_and_draws_region_map(capsys, tmp_path):
+    # the Watt governor: AB = 1.65 > 1 goes to its rest segment (Andronov–Mayer), AB = 0.15 moves away
     csv, png = tmp_path / "s.csv", tmp_path / "s.png"
-    code, out, err = run(capsys, "sweep", "stiction", "-g", "alpha=1.1,2", "-g", "k=1", "--h", "0.01", "--t-end", "1",
-                         "--out", str(csv), "--plot", str(png))
+    code, out, err = run(capsys, "sweep", "watt", "-g", "A=0.3,1.5", "-g", "B=0.5,1.1", "--h", "0.01", "--t-end",
+                         "120", "--out", str(csv), "--plot", str(png))
     assert code == 0, err
     import csv as csv_module
 
     with open(csv, newline="") as fh:
         table = list(csv_module.reader(fh))
-    assert table[0] == ["alpha", "k", "outcome"] and len(table) == 3
-    rows = {r[0]: r[2] for r in table[1:]}
-    assert rows["2"] == "settled, sliding/stuck" and rows["1.1"].startswith("moving")
+    assert table[0] == ["A", "B", "outcome", "failure"] and len(table) == 5
+    rows = {(r[0], r[1]): r[2] for r in table[1:]}
+    assert rows[("1.5", "1.1")] == "approaches the rest segment" and rows[("0.3", "0.5")] == "moves away"
     assert open(png, "rb").read(4) == b"\x89PNG"
-    assert "2 runs in" in out
+    assert "computed 4, loaded 0" in out and "outcome classify" in out
+
+
+def test_sweep_store_resumes_and_final_states_print(capsys, tmp_path):
+    store = tmp_path / "region.zarr"
+    argv = ["sweep", "stiction", "-g", "alpha=1.1,2", "-g", "k=1", "--h", "0.01", "--t-end", "1", "--store",
+            str(store), "--chunk-size", "1"]
+    code, out, err = run(capsys, *argv)
+    assert code == 0, err
+    assert "outcome final_state" in out and "computed 2, loaded 0" in out
+    # alpha = 2: GLY's static friction holds the block where it started (k x1 = 1.25, at rest)
+    line = next(ln for ln in out.splitlines() if ln.split()[:2] == ["2", "1"])
+    assert [float(v) for v in line.split()[2:]] == [1.25, 0.0]
+    code, out, err = run(capsys, *argv)
+    assert code == 0 and "computed 0, loaded 2" in out
+    code, out, err = run(capsys, *argv[:-2], "--h", "0.02")
+    assert code == 1 and "was made by another sweep" in err and "'h': 0.01" in err
 
 
 def test_parse_grid_rejects_bad_specs():
