@@ -136,6 +136,22 @@ def test_meta_says_how_to_rerun(stepped, event_run):
     assert ev["events"] == ["events[0] (y2_level)"] and "events" not in ev["options"]
 
 
+def test_meta_records_deprecated_save_at_as_t_eval(watt):
+    with pytest.warns(DeprecationWarning, match="save_at"):
+        res = ns.simulate(watt, t_span=(0.0, 1.0), h=1e-2, save_at=[0.0, 0.5, 1.0])
+    assert res.meta["options"]["t_eval"] == [0.0, 0.5, 1.0] and "save_at" not in res.meta["options"]
+
+
+def test_a_run_stopped_by_a_terminal_event_is_not_judged_by_the_problems_facts(watt):
+    def y2_up(t, x):
+        return x[1] - 1.5
+
+    y2_up.terminal = True
+    res = ns.simulate(watt, h=1e-3, events=y2_up)  # the governor's own start and span, stopped at t ≈ 0.37
+    assert res.status == RunStatus.TERMINATED and "expectation" not in res.extras
+    assert "WARNING" not in res.summary()
+
+
 def test_meta_of_a_bare_system_names_states_x1_to_xn():
     sys_ = ns.LinearSystem(A=[[0.0, 1.0], [-1.0, 0.0]], B=[[0.0], [-1.0]], C=[[0.0, 1.0]], law=ns.Sign())
     res = ns.simulate(sys_, [1.0, 0.0], (0.0, 1.0), h=0.1, compiled=False)

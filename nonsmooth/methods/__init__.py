@@ -10,6 +10,7 @@ import numpy as np
 
 from .._validate import as_vector, check_t_span
 from ..errors import ProblemError
+from ..results import RunStatus
 
 METHODS = ("timestepping", "event", "regularized")
 
@@ -91,7 +92,8 @@ def simulate(system, x0=None, t_span=None, *, method: str = "timestepping", **op
     result.meta.update(run_metadata(method, target, options, system, x0, t_span, problem, result))
     if problem is not None:
         result.extras["problem"] = {"name": problem.name, "params": dict(problem.params)}
-        if problem.expect is not None and result.success and _own_start(problem, x0, t_span):
+        # the facts are about the end of the problem's own run: not a run a terminal event stopped early
+        if problem.expect is not None and result.status == RunStatus.SUCCESS and _own_start(problem, x0, t_span):
             note = problem.expect(result)
             if note:
                 result.extras["expectation"] = note
@@ -125,6 +127,10 @@ def _option_value(value):
         return name if isinstance(name, str) and name else repr(value)
 
 
+#: Deprecated option names recorded under their current name (a rerun from ``meta`` uses the current one).
+_ALIASES = {"save_at": "t_eval"}
+
+
 def run_metadata(method: str, target, options: dict, system, x0, t_span, problem, result) -> dict:
     """What :attr:`SimulationResult.meta` records (plain JSON types, so that it saves exactly).
 
@@ -151,7 +157,8 @@ def run_metadata(method: str, target, options: dict, system, x0, t_span, problem
         value = options.get(name, par.default)
         if value is par.empty or (value is None and par.default is None):
             continue
-        used[name] = _option_value(value)
+        current = _ALIASES.get(name)
+        used[current if current is not None and current not in options else name] = _option_value(value)
     n, m = result.x.shape[1], result.lam.shape[1]
     names = tuple(getattr(problem, "state_names", ()) or ()) if problem is not None else ()
     outputs = tuple(getattr(problem, "output_names", ()) or ()) if problem is not None else ()
