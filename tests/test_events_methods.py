@@ -51,6 +51,35 @@ def test_event_method_locates_an_event_to_its_tolerance(watt):
     assert errors[1] < 1e-10
 
 
+def test_event_method_locates_an_event_during_sliding_exactly_on_the_surface(watt):
+    # exact reference: λ = −1 until y1 = 0, λ = +1 until y1 = 0 again, then sliding on y1 = 0 with
+    # y2' = y3, y3' = 0 (|y2| <= 1): y2 falls linearly and passes 0
+    system = watt.system
+
+    def flow(lam, x0):
+        M = np.zeros((4, 4))
+        M[:3, :3], M[:3, 3] = system.A, system.B @ [lam]
+        return lambda t: (expm(M * t) @ np.r_[x0, 1.0])[:3]
+
+    first = flow(-1.0, watt.x0)
+    t1 = brentq(lambda t: first(t)[0], 0.0, 1.0, xtol=1e-16)
+    second = flow(1.0, first(t1))
+    t2 = t1 + brentq(lambda s: second(s)[0], 1e-3, 4.2, xtol=1e-16)
+    y2_on, y3_on = second(t2 - t1)[1:]
+    assert abs(y2_on) < 1 and y3_on < 0  # sliding towards y2 = 0
+    t_ref = t2 - y2_on / y3_on
+
+    def y2_zero(t, x):
+        return x[1]
+
+    res = ns.simulate(watt, t_span=(0.0, 6.0), method="event", events=y2_zero, **TOLERANCES)
+    onset = [e.t for e in res.events if e.kind == "sliding_onset"]
+    assert onset and abs(onset[0] - t2) < 1e-9
+    hit = np.flatnonzero(np.abs(res.t_events[0] - t_ref) < 1e-8)
+    assert hit.size == 1
+    assert res.x_events[0][hit[0], 0] == 0.0  # on the sliding surface exactly, not to the tolerance
+
+
 def test_regularized_method_locates_an_event_to_its_tolerance(watt):
     # for y1 < −eps the regularized field is exactly the λ = −1 field: the same exact reference
     exact = first_phase(watt)
