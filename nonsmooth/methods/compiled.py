@@ -151,6 +151,7 @@ def run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
     M_work = np.empty((m, m))
     J_work = np.empty((n, n))
     rhs_work = np.empty((n, m + 1))
+    box = kernels.box_work(m)
     # Named tuples unpacked once: a field read inside the loop costs a reference-count pair per step.
     lbs, ubs, slbs, subs, ta, te = tab
     idx, out_x, out_lam, out_y, out_mode, out_res, out_iter, out_newton, out_amb = rec
@@ -192,7 +193,7 @@ def run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
                 mode_i[0] = md
                 iters = 0
             else:
-                solved, amb, iters = solve_box(Ms, qs, lbs[r], ubs[r], lam_i, mode_i, first, counters)
+                solved, amb, iters = solve_box(Ms, qs, lbs[r], ubs[r], lam_i, mode_i, first, counters, box)
                 res = branch_residual(Ms, qs, lam_i, lbs, ubs, slbs, subs, r) if solved else np.inf
             counters[COUNT_HAVE_MODE] = 1
             total += iters

@@ -29,6 +29,8 @@ with per component the branches ``z = lb, w ≥ 0`` (mode ``LOWER``),
 
 from __future__ import annotations
 
+from collections import namedtuple
+
 import numba
 import numpy as np
 
@@ -174,13 +176,14 @@ def scalar_candidates(Ms, qs, lb, ub, slb, sub, prev_z, Z):
 
 
 @_njit
-def solve_in_mode(M, q, lb, ub, guess, z):
+def solve_in_mode(M, q, lb, ub, guess, z, idx, A, b):
     """Solve the box VI in the mode ``guess`` and verify it; ``True`` if it holds.
 
     ``LOWER``/``UPPER`` components are fixed at their bound, the ``INTERIOR``
     ones solve ``M_II z_I = −(q_I + M_IB z_B)``; the guess holds when every
     interior ``z_i ∈ [lb_i, ub_i]`` and every bound component's ``w_i`` has the
-    branch's sign (to :func:`zero_tolerance`).
+    branch's sign (to :func:`zero_tolerance`). ``idx`` (m,), ``A`` (m, m) and
+    ``b`` (m, 1) are the caller's work arrays (no allocation per step).
     """
     m = q.shape[0]
     tol = zero_tolerance(q)
@@ -195,16 +198,9 @@ def solve_in_mode(M, q, lb, ub, guess, z):
                 return False
             z[i] = ub[i]
         else:
+            idx[nI] = i
             nI += 1
     if nI > 0:
-        idx = np.empty(nI, dtype=np.int64)
-        c = 0
-        for i in range(m):
-            if guess[i] == MODE_INTERIOR:
-                idx[c] = i
-                c += 1
-        A = np.empty((nI, nI))
-        b = np.empty((nI, 1))
         for a in range(nI):
             i = idx[a]
             acc = -q[i]
@@ -214,7 +210,7 @@ def solve_in_mode(M, q, lb, ub, guess, z):
             b[a, 0] = acc
             for c2 in range(nI):
                 A[a, c2] = M[i, idx[c2]]
-        if not gauss_solve_inplace(A, b):  # A and b are this call's own: solved in place
+        if not gauss_solve_inplace(A[:nI, :nI], b[:nI]):  # the work arrays' leading block, solved in place
             return False
         for a in range(nI):
             i = idx[a]
@@ -230,6 +226,21 @@ def solve_in_mode(M, q, lb, ub, guess, z):
         if (guess[i] == MODE_LOWER and w < -tol) or (guess[i] == MODE_UPPER and w > tol):
             return False
     return True
+
+
+#: Work arrays of :func:`solve_box` for ``m`` components (:func:`box_work`).
+BoxWork = namedtuple("BoxWork", "guess idx A b Z")
+
+
+@_njit
+def box_work(m):
+    """Preallocated work arrays of :func:`solve_box`.
+
+    A mode guess, the interior index, the interior system, and rows for the ``2m`` one-change candidates and
+    the previous mode's solution.
+    """
+    return BoxWork(np.empty(m, dtype=np.int8), np.empty(m, dtype=np.int64), np.empty((m, m)), np.empty((m, 1)),
+                   np.empty((2 * m + 1, m)))
 
 
 @_inline
@@ -267,16 +278,41 @@ def scalar_branches(M, q, lb, ub, slb, sub, prev_z, prev_mode, first):
 
 
 @_njit
-def solve_box(Ms, qs, lb, ub, lam, mode, first, counters):
-    """m > 1, monotone: the previous step's mode (:func:`solve_in_mode`), else Lemke on the box VI."""
+def solve_box(Ms, qs, lb, ub, lam, mode, first, counters, work):
+    """m > 1, monotone: the mode policy's candidates in its order, then Lemke on the box VI.
+
+    Returns ``(solved, ambiguous, pivots)``. The previous step's mode is tried
+    first (:func:`solve_in_mode`; no mode change), then every mode differing in
+    one component (one change; when several hold, :func:`select` keeps one and
+    the step is flagged ambiguous), then Lemke's method. ``work``: :func:`box_work`.
+    """
     m = qs.shape[0]
+    guess, idx, A, b, Z = work
     if not first:
-        z = np.empty(m)
-        if solve_in_mode(Ms, qs, lb, ub, mode, z):
-            lam[:] = z
+        held = Z[2 * m]
+        if solve_in_mode(Ms, qs, lb, ub, mode, held, idx, A, b):
+            for j in range(m):
+                lam[j] = held[j]
             modes_of(Ms, qs, lam, mode)
             counters[2] += 1
             return True, False, 0
+        count = 0
+        for i in range(m):
+            for md in (MODE_LOWER, MODE_INTERIOR, MODE_UPPER):
+                if md == mode[i]:
+                    continue
+                for j in range(m):
+                    guess[j] = mode[j]
+                guess[i] = md
+                if solve_in_mode(Ms, qs, lb, ub, guess, Z[count], idx, A, b):
+                    count += 1
+        if count > 0:
+            c = select(Z, count, Ms, qs, mode, lam, False) if count > 1 else 0
+            for j in range(m):
+                lam[j] = Z[c, j]
+            modes_of(Ms, qs, lam, mode)
+            counters[2] += 1
+            return True, count > 1, 0
     counters[3] += 1
     size = m  # of the reduced LCP (lemke.box_reduction): one more unknown per doubly bounded or free component
     for i in range(m):
