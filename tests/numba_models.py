@@ -75,3 +75,13 @@ def g_identity(t, x, p):
     out = np.empty(1)
     out[0] = x[0]
     return out
+
+
+@numba.njit(cache=True)
+def f_shrinks(t, x, p):
+    """``f`` of the oscillator until ``t = p[3]``, then an array one entry short (a model bug)."""
+    out = np.empty(2 if t <= p[3] else 1)
+    out[0] = x[1]
+    if t <= p[3]:
+        out[1] = -p[0] * np.sin(x[0]) - p[1] * x[1]
+    return out

@@ -242,3 +242,13 @@ def test_stepper_on_the_drill_with_new_parameters_between_steps():
         stepper.advance_to(0.5)
     with pytest.raises(ns.ProblemError, match="h must be a positive"):
         ns.Stepper(drill.system, drill.x0, h=0.0)
+
+
+def test_a_compiled_model_that_changes_shape_mid_run_is_stopped_not_read_past():
+    from numba_models import f_shrinks, g
+
+    system = ns.NonlinearSystem(f=f_shrinks, g=g, G=[[0.0], [-1.0]], law=ns.Sign(), args=[1.0, 0.1, 0.2, 0.5])
+    r = ns.simulate(system, [1.0, 0.0], (0.0, 1.0), h=0.01, throw=False)
+    assert r.extras["loop"] == "compiled"
+    assert r.status == "model_error" and "another shape than at the start" in r.message
+    assert r.t[-1] == pytest.approx(0.5) and np.all(np.isfinite(r.x))

@@ -89,6 +89,8 @@ NONFINITE_EVENT, EVENTS_PENDING = 7, 8
 #: Outcomes decided by the drivers, not by the compiled loop: a model function raised or returned a wrong
 #: shape (numpy loop), the wall-clock limit, the step cap.
 MODEL_ERROR, TIME_LIMIT, MAX_STEPS = 9, 10, 11
+#: A compiled model function returned an array of another shape than at the start (checked every call).
+MODEL_SHAPE = 12
 
 # Slots: bound per model by :func:`specialise` (placeholders here, never called as such).
 USER_F = USER_JAC_F = USER_G = USER_JAC_G = USER_GMAT = None
@@ -464,7 +466,8 @@ def newton_begin(tk, hk, x, p, data, theta, explicit):
 def newton_linearise(tk, tk1, hk, last, r, x, xi, lam_i, explicit, p, data, ta, te, theta, x_free, qs, H, Ms, J, rhs):
     """The step linearised at the iterate ``x^i`` (see the module docstring).
 
-    Code ``SINGULAR`` or ``NONFINITE_MODEL`` when ``J`` is singular or a model function returned NaN/inf.
+    Code ``SINGULAR``, ``NONFINITE_MODEL`` or ``MODEL_SHAPE`` when ``J`` is singular, a model function
+    returned NaN/inf, or an array of the wrong shape.
     """
     n = x.shape[0]
     m = lam_i.shape[0]
@@ -473,6 +476,9 @@ def newton_linearise(tk, tk1, hk, last, r, x, xi, lam_i, explicit, p, data, ta, 
     Gx = GMAT(tk1, xi, lam_i, p, data)
     gv = GOUT(tk1, xi, lam_i, p, data)
     gx = JAC_G(tk1, xi, lam_i, p, data)
+    if (fx.shape[0] != n or Jf.shape[0] != n or Jf.shape[1] != n or Gx.shape[0] != n or Gx.shape[1] != m
+            or gv.shape[0] != m or gx.shape[0] != m or gx.shape[1] != n):  # never read past a short array
+        return MODEL_SHAPE, H, Ms
     finite = True
     for i in range(n):
         for j in range(n):

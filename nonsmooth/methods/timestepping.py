@@ -77,6 +77,8 @@ OUTCOMES = {
     core.NONFINITE_MODEL: (RunStatus.NONFINITE, "a model function returned NaN or inf"),
     core.NONFINITE_EVENT: (RunStatus.NONFINITE, "an event function returned NaN or inf"),
     core.MODEL_ERROR: (RunStatus.MODEL_ERROR, "a model function failed"),
+    core.MODEL_SHAPE: (RunStatus.MODEL_ERROR, "a model function (f, jac_f, G, g or jac_g) returned an array of "
+                                              "another shape than at the start"),
     core.TIME_LIMIT: (RunStatus.TIME_LIMIT, "the wall-clock limit time_limit was reached"),
     core.MAX_STEPS: (RunStatus.MAX_STEPS, "the step cap max_steps was reached before t1"),
 }
