@@ -96,16 +96,24 @@ def crossed(g0: float, g1: float, direction: float) -> bool:
     return up or down
 
 
-def evaluate(spec: EventSpec, t: float, x: np.ndarray, args=None) -> float:
-    """``g(t, x[, p])`` as a finite float; a clear error naming the event otherwise."""
+def value_of(spec: EventSpec, t: float, x: np.ndarray, args=None, where: str = "") -> float:
+    """``g(t, x[, p])`` as a float, NaN and inf passed on.
+
+    An exception or a non-number is a ProblemError naming the event, the time and ``where`` (e.g. the step).
+    """
     try:
         value = spec.fn(t, x) if args is None else spec.fn(t, x, args)
     except Exception as exc:
-        raise ProblemError(f"{spec.name} raised at t = {t:.6g}: {type(exc).__name__}: {exc}") from exc
+        raise ProblemError(f"{spec.name} raised at t = {t:.6g}{where}: {type(exc).__name__}: {exc}") from exc
     try:
-        value = float(value)
+        return float(value)
     except (TypeError, ValueError):
         raise ProblemError(f"{spec.name} must return a float, got {type(value).__name__} at t = {t:.6g}") from None
+
+
+def evaluate(spec: EventSpec, t: float, x: np.ndarray, args=None) -> float:
+    """``g(t, x[, p])`` as a finite float; a clear error naming the event otherwise."""
+    value = value_of(spec, t, x, args)
     if not math.isfinite(value):
         raise ProblemError(f"{spec.name} returned {value} at t = {t:.6g} (an event function must be finite)")
     return value

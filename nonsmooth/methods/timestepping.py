@@ -55,7 +55,7 @@ import numpy as np
 from .._validate import fits_in_memory, positive, positive_int
 from ..backends import get_backend
 from ..errors import ProblemError, SolverError
-from ..events import EventLog, crossed, evaluate, locate, normalise_events
+from ..events import EventLog, crossed, evaluate, locate, normalise_events, value_of
 from ..onestep import DEFAULT_TOL
 from ..results import RunStatus, SimulationResult
 from . import compiled as core
@@ -402,11 +402,7 @@ class StepEvents:
         """The numpy loop's check after step ``k``: 0, 1 (a terminal event ended the run) or −1 (NaN/inf)."""
         hits = []
         for e, sp in enumerate(self.specs):
-            try:
-                g1 = float(sp.fn(tk1, x_new) if self.args is None else sp.fn(tk1, x_new, self.args))
-            except Exception as exc:
-                raise ProblemError(f"{sp.name} raised at t = {tk1:.6g} (step {k}): "
-                                   f"{type(exc).__name__}: {exc}") from exc
+            g1 = value_of(sp, tk1, x_new, self.args, f" (step {k})")
             if not math.isfinite(g1):
                 return -1
             if crossed(self.values[e], g1, self.directions[e]):
