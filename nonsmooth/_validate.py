@@ -49,7 +49,9 @@ def as_vector(value, name: str, *, size: int | None = None, allow_inf: bool = Fa
 
 
 def positive(value, name: str) -> float:
-    """Return ``value`` as a float > 0, or raise ProblemError."""
+    """Return ``value`` as a float > 0 (a number, not a string or a bool), or raise ProblemError naming ``name``."""
+    if isinstance(value, (str, bytes, bool, np.bool_)):
+        raise ProblemError(f"{name} must be a positive number, got {value!r}")
     try:
         val = float(value)
     except (TypeError, ValueError):

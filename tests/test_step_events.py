@@ -252,3 +252,22 @@ def test_a_compiled_model_that_changes_shape_mid_run_is_stopped_not_read_past():
     assert r.extras["loop"] == "compiled"
     assert r.status == "model_error" and "another shape than at the start" in r.message
     assert r.t[-1] == pytest.approx(0.5) and np.all(np.isfinite(r.x))
+
+
+def test_compiled_m2_refuses_step_matrices_with_isolated_multiple_solutions():
+    # W = D = [[2, 0], [0, 2]] - h C S B with C S B ≈ [[-1, 3], [3, -1]]: not P (a negative 2x2 minor), not monotone
+    system = ns.LinearSystem(A=[[-1.0, 0.0], [0.0, -1.0]], B=[[-1.0, 3.0], [3.0, -1.0]], C=[[1.0, 0.0], [0.0, 1.0]],
+                             law=ns.Sign(), D=[[0.1, 0.0], [0.0, 0.1]])
+    r = ns.simulate(system, [1.0, -1.0], (0.0, 1.0), h=0.1)
+    assert r.extras["loop"] == "numpy" and "neither a P-matrix nor monotone" in r.extras["loop_reason"]
+    with pytest.raises(ns.ProblemError, match="compiled=True is not possible here: the step matrix"):
+        ns.simulate(system, [1.0, -1.0], (0.0, 1.0), h=0.1, compiled=True)
+    p = ns.simulate(ns.LinearSystem(A=[[-1.0, 0.0], [0.0, -1.0]], B=[[-1.0, 0.0], [0.0, -1.0]],
+                                    C=[[1.0, 0.0], [0.0, 1.0]], law=ns.Sign()), [1.0, -1.0], (0.0, 1.0), h=0.1)
+    assert p.extras["loop"] == "compiled" and p.extras["p_matrix"] is True
+
+
+@pytest.mark.parametrize("bad", ["1e-3", True, float("nan"), -1e-3, 0.0])
+def test_the_step_size_is_a_positive_number_not_a_string_or_a_bool(watt, bad):
+    with pytest.raises(ns.ProblemError, match="h must be a positive"):
+        ns.simulate(watt, h=bad)

@@ -445,6 +445,30 @@ def compiled_events(specs, system, t0: float, x0: np.ndarray) -> tuple[tuple, st
     return tuple(out), ""
 
 
+def lti_uniqueness(system, grid: Grid, theta: float, m: int) -> tuple[bool | None, str]:
+    """Whether an LTI system's step problems have one solution for every ``q``, and why not the compiled loop.
+
+    ``diag(s) W`` a P-matrix (main and last step): one solution, the compiled loop's answer is the answer.
+    Not P but with a positive semidefinite symmetric part (monotone, e.g. the diode bridge): the solution
+    set is convex and the compiled loop keeps the mode policy's first candidates (the previous mode, then
+    one change) before Lemke — kept, and said in the result. Neither: a step may have several isolated
+    solutions, which only the numpy loop's enumeration orders by the mode policy; the reason is returned.
+    """
+    from ..onestep import is_p_matrix
+
+    sign = np.asarray(system.law_arrays(m, grid.t0).sign, dtype=float)
+    steps = {grid.h, grid.h_last}
+    verdicts = []
+    for h in steps:
+        M = sign[:, None] * stepping.LTIStep.build(system, h, theta).W
+        p = is_p_matrix(M)
+        if p is not True and float(np.min(np.linalg.eigvalsh(M + M.T))) < -1e-12 * max(1.0, float(np.abs(M).max())):
+            return p, (f"the step matrix diag(s) W (h = {h:g}) is neither a P-matrix nor monotone: a step may have "
+                       f"several solutions, which the numpy loop's enumeration orders by the mode policy")
+        verdicts.append(p)
+    return (True if all(v is True for v in verdicts) else None), ""
+
+
 def step_data(system, grid: Grid, theta: float, sign: np.ndarray, m: int):
     """The compiled loop's model data: the LTI step matrices (main and last step), or ``(G, D, sign)``."""
     if system.is_linear:
@@ -684,6 +708,13 @@ def simulate_timestepping(
             if compiled:
                 raise ProblemError(f"compiled=True is not possible here: {why}")
             use_compiled, reason = False, why + "; numba functions run compiled"
+    unique = None
+    if use_compiled and system.is_linear and m > 1:
+        unique, why = lti_uniqueness(system, grid, theta, m)
+        if why:
+            if compiled:
+                raise ProblemError(f"compiled=True is not possible here: {why}")
+            use_compiled, reason = False, why
     if use_compiled and not system.is_linear:
         check_model(system, x0, grid.t0)
     rec = Recorder(idx, n, m)
@@ -705,6 +736,8 @@ def simulate_timestepping(
         extras["compile_time"] = compile_time
         if m > 1:
             extras.update(stats)
+            if system.is_linear:  # True: one solution per step; None: monotone, a convex solution set
+                extras["p_matrix"] = unique
     else:
         extras["loop_reason"] = reason
         tables = StepTables(system, m, grid)
