@@ -28,6 +28,7 @@ Kiseleva, Kuznetsov and Leonov (2018) illustrate their points with a few figures
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from typing import Callable
@@ -389,52 +390,271 @@ def stiction_concepts(quick: bool = False):
     return fig
 
 
-def drill_outcome(problem, result) -> str:
-    """Sweep outcome for the drill: whether the run ends at the analytic ``γ1`` equilibrium.
+#: The region figures' runs: points per axis (full, quick) and the batch options. Each classification was
+#: checked against a step five times finer and a run twice as long on a random sample (:func:`check_region`;
+#: the numbers are in docs/sweeps.md).
+REGIONS = {
+    "drill_safe_load": {"n": (200, 16), "h": 0.1, "t_end": 100.0},
+    "drill_safe_load_theorem": {"n": (200, 16), "h": 0.1, "t_end": 100.0},
+    "chua_basin": {"n": (200, 16), "h": 1e-3, "theta": 0.5, "t_end": 50.0},
+    "watt_andronov_mayer": {"n": (200, 16), "h": 1e-2, "t_end": 120.0},
+}
+#: The drill's parameters in the theorem's figure (c large enough that condition 3 bites for small M).
+THEOREM_C, THEOREM_GAMMA0 = 1.5, 0.1
 
-    ``"theorem + numerics"`` (it converges and the theorem's conditions hold), ``"numerics
-    only"`` (it converges although the conditions fail), ``"stuck"`` (ends sliding on
-    ``s = c``), ``"not converged by t1"`` otherwise — and ``"theorem holds, not converged
-    by t1"`` when the conditions hold but the run has not reached the equilibrium (to 1e-3)
-    by the end of the horizon (convergence slows down as ``γ1 → a/2``).
+
+def region_grid(name: str, n: int) -> dict:
+    """The sweep behind region figure ``name`` at ``n`` points per axis: ``problem``, ``grid``, ``x0``, ``axes``.
+
+    ``axes`` are the two plotted axes' values (for Chua the plane's ``x1`` and ``x3``).
     """
-    target = problem.facts.get("equilibrium_after")
-    converged = (target is not None and result.success
-                 and float(np.max(np.abs(result.x[-1] - np.asarray(target)))) < 1e-3)
-    theorem = bool(problem.facts.get("theorem_holds"))
-    if converged:
-        return "theorem + numerics" if theorem else "numerics only"
-    if theorem:
-        return "theorem holds, not converged by t1"
-    return "stuck" if result.success and int(result.mode[-1, 0]) == 0 else "not converged by t1"
+    from .registry import get_problem
+
+    if name == "drill_safe_load":  # the corollary: γ0 = 0, the load applied to the drill at rest at the origin
+        a = float(get_problem("drill").params["a"])
+        c, g = np.linspace(0.2, 1.5, n), np.linspace(0.0, 1.3 * a / 2, n + 1)[1:]
+        return {"problem": "drill", "grid": {"c": c, "gamma1": g, "gamma0": [0.0], "tau": [0.0]},
+                "x0": np.zeros(3), "axes": (c, g)}
+    if name == "drill_safe_load_theorem":  # the theorem: from the γ0 equilibrium, the jump at τ
+        a = float(get_problem("drill").params["a"])
+        m, g = np.linspace(0.01, 1.5, n), np.linspace(THEOREM_GAMMA0, 1.3 * a / 2, n + 1)[1:]
+        return {"problem": "drill", "grid": {"M": m, "gamma1": g, "c": [THEOREM_C], "gamma0": [THEOREM_GAMMA0]},
+                "x0": None, "axes": (m, g)}
+    if name == "chua_basin":
+        x1, x3, starts, _ = chua_plane(n)
+        return {"problem": "chua", "grid": {}, "x0": starts, "axes": (x1, x3)}
+    if name == "watt_andronov_mayer":
+        A, B = np.linspace(0.05, 3.0, n), np.linspace(0.05, 3.0, n)
+        return {"problem": "watt", "grid": {"A": A, "B": B}, "x0": None, "axes": (A, B)}
+    from .errors import ProblemError
+
+    raise ProblemError(f"unknown region {name!r}; regions: {', '.join(REGIONS)}")
+
+
+def _options(name: str, *, h_factor: float = 1.0, t_factor: float = 1.0) -> dict:
+    cfg = REGIONS[name]
+    opts = {"h": cfg["h"] * h_factor, "t_span": (0.0, cfg["t_end"] * t_factor)}
+    if "theta" in cfg:
+        opts["theta"] = cfg["theta"]
+    return opts
+
+
+def check_region(name: str, *, sample: int = 1000, seed: int = 0, finer: float = 5.0, longer: float = 2.0,
+                 workers: int | None = None) -> dict:
+    """How well region figure ``name``'s classification is converged, on ``sample`` random points of its grid.
+
+    Classifies the points with the figure's step and horizon, with a step ``finer`` times smaller, and with a
+    horizon ``longer`` times longer; returns ``{"points", "finer_h": points that agree, "longer_t": points
+    that agree, "classes": counts at the figure's settings, "disagree": [(point, figure's, other's)]}``.
+    """
+    from .methods.batch import simulate_batch
+    from .registry import get_problem
+
+    spec = region_grid(name, REGIONS[name]["n"][0])
+    rng = np.random.default_rng(seed)
+    shape = tuple(np.size(v) for v in spec["grid"].values()) + ((len(spec["x0"]),) if spec["grid"] == {} else ())
+    flat = rng.choice(int(np.prod(shape)), size=min(sample, int(np.prod(shape))), replace=False)
+    index = np.unravel_index(flat, shape)
+    if spec["grid"]:
+        params = {k: np.asarray(v)[index[a]] for a, (k, v) in enumerate(spec["grid"].items())}
+        x0, points = spec["x0"], np.stack([params[k] for k in spec["grid"] if np.size(spec["grid"][k]) > 1], 1)
+    else:
+        params, x0 = {}, spec["x0"][index[0]]
+        points = x0
+    classify = get_problem(spec["problem"]).facts["classify"]
+
+    def codes(**kw):
+        opts = _options(name, **kw)
+        t0, t1 = opts.pop("t_span")
+        batch = simulate_batch(spec["problem"], x0, (t0, t1), params=params or None, summary_from=t0 + 0.9 * (t1 - t0),
+                               workers=workers, **opts)
+        return classify(batch)
+
+    base, fine, long = codes(), codes(h_factor=1 / finer), codes(t_factor=longer)
+    labels = classify.labels
+    disagree = [(points[i].tolist(), labels[base[i]], labels[other[i]], what)
+                for other, what in ((fine, "finer h"), (long, "longer t")) for i in np.flatnonzero(other != base)]
+    return {"points": int(base.size), "finer_h": int(np.sum(fine == base)), "longer_t": int(np.sum(long == base)),
+            "classes": {labels[c]: int(np.sum(base == c)) for c in np.unique(base)}, "disagree": disagree}
+
+
+#: Colours of the classifiers' outcomes (labels of the problems' CLASSES).
+CLASS_COLORS = {"reaches the γ1 equilibrium": "#4daf4a", "stuck at s = c": "0.55", "still moving": "#ff7f00",
+                "origin": "#377eb8", "hidden attractor": "#e41a1c", "diverges": "0.85", "undecided": "#ff7f00",
+                "approaches the rest segment": "#4daf4a", "moves away": "0.7", "failed": "k", "chunk failed": "k"}
+
+
+def _region(name: str, quick: bool):
+    """``(result, plotted axes)`` of region figure ``name``: its grid swept with the problem's classifier."""
+    from .sweep import sweep
+
+    spec = region_grid(name, REGIONS[name]["n"][bool(quick)])
+    res = sweep(spec["problem"], spec["grid"], x0=spec["x0"], outcome="classify", simulate_options=_options(name),
+                progress=False)
+    return res, spec["axes"]
+
+
+def _extend_legend(ax, handles) -> None:
+    """The region map's legend (outside the axes) with ``handles`` (the curves drawn on top) added."""
+    ax.legend(handles=[*ax.get_legend().legend_handles, *handles], loc="upper left", bbox_to_anchor=(1.02, 1.0),
+              borderaxespad=0.0, fontsize="small", frameon=False)
+
+
+def _region_map(res, x, y, *, xlabel, ylabel, title):
+    from . import plot
+
+    cats = res.categories().reshape(x.size, y.size)
+    return plot.region_map(cats.T, x, y, xlabel=xlabel, ylabel=ylabel, title=title, colors=CLASS_COLORS,
+                           order=[*res.labels, "chunk failed"])
+
+
+def _run_note(res, grid: str | None = None) -> str:
+    o = res.options
+    grid = grid or " × ".join(str(v.size) for v in res.values if v.size > 1)
+    return (f"{grid} runs, h = {o['h']:g}, θ = {o['theta']:g}, "
+            f"t ∈ [{o['t_span'][0]:g}, {o['t_span'][1]:g}], classified over t ≥ {o['summary_from']:g}")
 
 
 def drill_safe_load(quick: bool = False):
-    """The drill's safe load region over ``(c, γ1)``: the theorem's part and the part found numerically."""
-    from . import plot
+    """The drill's safe load region as the paper draws it (its corollary: ``γ0 = 0``, started at ``s = y = x = 0``).
+
+    Over ``(c, γ1)``, each point the drill after the load jump from rest: where it reaches its ``γ1``
+    equilibrium, where it sticks at ``s = c``, where it still moves at the end. Region 1 — below
+    ``γ1 = min(a/2, 2c²)`` — is the corollary's guarantee; region 2 — between ``2c²`` and ``a/2`` — is
+    where the paper found convergence numerically.
+    """
     from .registry import get_problem
-    from .sweep import sweep
 
     base = get_problem("drill")
+    a, M = float(base.params["a"]), float(base.params["M"])
+    res, (c_values, g_values) = _region("drill_safe_load", quick)
+    fig = _region_map(res, c_values, g_values, xlabel="c = R/L", ylabel="γ1 (load after the jump)",
+                      title=f"Drill: safe load region (corollary: γ0 = 0, start s = y = x = 0; a = {a:g}, M = {M:g})\n"
+                            + _run_note(res))
+    ax = fig.axes[0]
+    cs = np.linspace(c_values[0], c_values[-1], 400)
+    ax.plot(cs, np.minimum(a / 2, 2 * cs ** 2), color="k", lw=1.2)
+    ax.plot(cs, 2 * cs ** 2, color="k", lw=0.8, ls=":")
+    ax.axhline(a / 2, color="k", lw=0.8, ls="--")
+    ax.set_ylim(g_values[0], g_values[-1])
+    ax.text(cs[-1], a / 2, "a/2 ", va="bottom", ha="right", fontsize="small")
+    c_knee = math.sqrt(a / 4)
+    ax.text(0.5 * (c_knee + cs[-1]), 0.35 * a / 2, "1", fontsize="x-large", fontweight="bold", ha="center")
+    ax.text(0.5 * (cs[0] + c_knee), 0.8 * a / 2, "2", fontsize="x-large", fontweight="bold", ha="center")
+    ax.text(0.25, 0.25 * (a / 2), "γ1 = 2c²", fontsize="small", rotation=0)
+    from matplotlib.lines import Line2D
+
+    _extend_legend(ax, [Line2D([], [], color="k", lw=1.2, label="γ1 = min(a/2, 2c²): region 1 below (corollary)"),
+                        Line2D([], [], color="k", lw=0.8, ls="--", label="γ1 = a/2: region 2 between (numerics)")])
+    return fig
+
+
+def drill_safe_load_theorem(quick: bool = False):
+    """The theorem's version (``γ0 > 0``, from the ``γ0`` equilibrium) over ``(M, γ1)``, its conditions on top."""
+    from .registry import get_problem
+
+    c, gamma0 = THEOREM_C, THEOREM_GAMMA0
+    base = get_problem("drill", c=c, gamma0=gamma0)
     a = float(base.params["a"])
-    c_values = np.linspace(0.3, 1.5, 4 if quick else 7)
-    g_values = np.linspace(0.35, 1.3 * a / 2, 4 if quick else 8)
-    t_end = 20.0 if quick else 60.0
-    # implicit Euler keeps equilibria exactly, so a coarse step decides convergence correctly
-    res = sweep("drill", {"c": c_values, "gamma1": g_values}, outcome=drill_outcome,
-                simulate_options={"h": 0.05, "t_span": (0.0, t_end)})
-    out = np.empty(res.outcomes.shape, dtype=object)
-    for idx in np.ndindex(out.shape):
-        out[idx] = "failed" if idx in res.failures else res.outcomes[idx]
-    colors = {"theorem + numerics": "C2", "numerics only": "C9", "stuck": "C7", "not converged by t1": "C1",
-              "theorem holds, not converged by t1": "C8", "failed": "k"}
-    fig = plot.region_map(out.T, c_values, g_values, xlabel="c = R/L", ylabel="γ1 (load after the jump)",
-                          colors=colors, title=f"drill safe load region (a = {a:g}, M = {base.params['M']:g}, "
-                                               f"γ0 = {base.params['gamma0']:g})")
-    fig.axes[0].axhline(a / 2, color="k", lw=0.8, ls="--")
-    cs = np.linspace(c_values[0], c_values[-1], 200)
-    fig.axes[0].plot(cs, np.minimum(a / 2, 2 * cs ** 2), color="k", lw=0.8)
-    fig.axes[0].text(cs[-1], a / 2, " a/2", va="bottom", ha="right", fontsize="small")
+    res, (m_values, g_values) = _region("drill_safe_load_theorem", quick)
+    fig = _region_map(res, m_values, g_values, xlabel="M (locking friction: upper bound M γ)",
+                      ylabel="γ1 (load after the jump)",
+                      title=f"Drill: the theorem's conditions (γ0 = {gamma0:g}, from its equilibrium; a = {a:g}, "
+                            f"c = {c:g}, τ = {base.params['tau']:g})\n" + _run_note(res))
+    ax = fig.axes[0]
+    ms = np.linspace(m_values[0], m_values[-1], 400)
+    k = 3 * (ms ** 2 + 2 * ms)
+    disc = 64 * c ** 4 - 4 * k * 3 * a * c * c
+    with np.errstate(invalid="ignore"):
+        lo = np.where(disc >= 0, (8 * c * c - np.sqrt(disc)) / (2 * k), np.nan)
+    ax.plot(ms, np.where(np.isnan(lo), a / 2, np.minimum(lo, a / 2)), color="k", lw=1.2)
+    ax.text(1.0, 0.45 * a / 2, "theorem", fontsize="large", fontweight="bold", ha="center")
+    ax.text(0.16, 0.915 * a / 2, "numerics only", fontsize="small", fontweight="bold", ha="center", va="center")
+    ax.axhline(min(a / 2, 2 * c * c), color="k", lw=0.8, ls="--")
+    ax.set_ylim(g_values[0], g_values[-1])
+    from matplotlib.lines import Line2D
+
+    _extend_legend(ax, [Line2D([], [], color="k", lw=1.2,
+                               label="3(M²+2M)γ1² − 8c²γ1 + 3ac² = 0:\nall three conditions hold below"),
+                        Line2D([], [], color="k", lw=0.8, ls="--", label="γ1 = min(a/2, 2c²)")])
+    return fig
+
+
+def chua_plane(n: int):
+    """Initial states on the plane ``x2 = (E2/E1) x1`` through Chua's three equilibria, ``(x1, x3)`` on a grid.
+
+    Returns ``(x1 values, x3 values, (n*n, 3) states in C order over (x1, x3), equilibria)``.
+    """
+    from .registry import get_problem
+
+    eq = get_problem("chua").facts["equilibria"]
+    k = eq[1, 1] / eq[1, 0]
+    x1, x3 = np.linspace(-9.0, 9.0, n), np.linspace(-11.0, 11.0, n)
+    X1, X3 = np.meshgrid(x1, x3, indexing="ij")
+    return x1, x3, np.stack([X1.ravel(), k * X1.ravel(), X3.ravel()], axis=1), eq
+
+
+def chua_basin(quick: bool = False):
+    """Chua: a plane of initial states through the three equilibria, classified; the hidden attractor's basin.
+
+    Each start is classified origin / hidden attractor / diverges; the equilibria are marked with a circle of
+    the radius of the basin's nearest point, so the picture shows that the basin does not meet their
+    neighbourhoods.
+    """
+    from matplotlib.patches import Circle
+
+    from .methods.batch import simulate_batch
+    from .registry import get_problem
+
+    res, (x1, x3) = _region("chua_basin", quick)
+    n, eq = x1.size, get_problem("chua").facts["equilibria"]
+    cats = res.categories().reshape(n, n)
+    fig = _region_map(res, x1, x3, xlabel="x1", ylabel="x3",
+                      title="Chua: where each start goes, on the plane x2 = (E2/E1)·x1 through the equilibria\n"
+                            + _run_note(res, f"{n} × {n}"))
+    ax = fig.axes[0]
+    p = get_problem("chua")
+    cycle = simulate_batch("chua", x0=np.asarray(p.facts["hidden_start"])[None], t_span=(0.0, 2.5),
+                           t_eval=np.linspace(0.0, 2.5, 600), h=1e-3, theta=0.5)
+    ax.plot(cycle.x[0, :, 0], cycle.x[0, :, 2], color="w", lw=0.8, label="the attractor's cycle (projected)")
+    hidden = cats == "hidden attractor"
+    X1, X3 = np.meshgrid(x1, x3, indexing="ij")
+    lines = []
+    for j, e in enumerate(eq):
+        dist = np.hypot(X1 - e[0], X3 - e[2])[hidden].min() if hidden.any() else np.nan
+        ax.plot(e[0], e[2], marker="*", color="k", ms=11, mec="w", zorder=5)
+        if np.isfinite(dist):
+            ax.add_patch(Circle((e[0], e[2]), dist, fill=False, color="k", lw=0.8, ls="--", zorder=4))
+        lines.append(f"{'0' if j == 0 else ('+E' if j == 1 else '−E')}: {dist:.2f}")
+    ax.set_aspect("equal")
+    fig.set_size_inches(9.0, 6.5)
+    from matplotlib.lines import Line2D
+
+    _extend_legend(ax, [Line2D([], [], color="w", mec="w", marker="*", mfc="k", ls="", ms=11, label="equilibria 0, ±E"),
+                        Line2D([], [], color="k", ls="--", lw=0.8, label="circles: distance to the basin's\nnearest "
+                                                                         "start, " + ", ".join(lines)),
+                        Line2D([], [], color="0.3", lw=0.8, label="the attractor's cycle\n(projected; white)")])
+    return fig
+
+
+def watt_andronov_mayer(quick: bool = False):
+    """The Watt governor over ``(A, B)`` from the paper's start, against Andronov–Mayer's ``AB > 1``."""
+    from .registry import get_problem
+
+    x0 = get_problem("watt").x0
+    res, (a_values, b_values) = _region("watt_andronov_mayer", quick)
+    fig = _region_map(res, a_values, b_values, xlabel="A", ylabel="B",
+                      title=f"Watt governor from y(0) = ({', '.join(f'{v:g}' for v in x0)}): does it go to the rest "
+                            "segment?\n" + _run_note(res))
+    ax = fig.axes[0]
+    aa = np.linspace(1 / 3.0, 3.0, 400)
+    ax.plot(aa, 1 / aa, color="k", lw=1.2)
+    ax.set_xlim(a_values[0], a_values[-1])
+    ax.set_ylim(b_values[0], b_values[-1])
+    from matplotlib.lines import Line2D
+
+    _extend_legend(ax, [Line2D([], [], color="k", lw=1.2, label="AB = 1: the rest segment is\nglobally stable "
+                                                                 "above (Andronov–Mayer)")])
     return fig
 
 
@@ -445,10 +665,15 @@ PAPER_FIGURES: dict[str, tuple[str, Callable]] = {
     "watt_ode45": ("Watt governor integrated as an ODE with the ordinary sign", watt_ode45),
     "watt_filippov": ("Watt governor as a differential inclusion", watt_filippov),
     "drill_load_jump": ("Drill: sudden load change", drill_load_jump),
-    "drill_safe_load": ("Drill: safe load region, by the theorem and numerically", drill_safe_load),
+    "drill_safe_load": ("Drill: safe load region as the paper draws it (corollary, γ0 = 0)", drill_safe_load),
+    "drill_safe_load_theorem": ("Drill: the theorem's three conditions (γ0 > 0) over (M, γ1)",
+                                drill_safe_load_theorem),
     "chua_hidden_attractor": ("Chua's hidden attractor: time-stepping against Aizerman–Pyatnitskiy",
                               chua_hidden_attractor),
     "stiction_concepts": ("Stiction: GLY against Filippov and Aizerman–Pyatnitskiy", stiction_concepts),
+    "chua_basin": ("Chua: the hidden attractor's basin on a plane through the equilibria", chua_basin),
+    "watt_andronov_mayer": ("Watt governor: the (A, B) plane against Andronov–Mayer's AB > 1",
+                            watt_andronov_mayer),
 }
 
 

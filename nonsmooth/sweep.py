@@ -97,8 +97,9 @@ class SweepResult:
     extras : dict
         ``row_dims`` (names of the outcome's own axes), ``state_names``, ``chunk_shape``, ``steps``
         (trajectory-steps computed), ``batch_time`` (seconds inside the batches; on Dask summed over
-        workers), ``compile_time`` (of which compiling or loading kernels), ``client`` (the scheduler's
-        address, if any).
+        workers), ``probe_time`` (the one-point batch run first, when the store is new or absent, to check
+        the options and the outcome's shape), ``compile_time`` (compiling or loading kernels, in both),
+        ``client`` (the scheduler's address, if any).
     """
 
     problem: str
@@ -525,6 +526,7 @@ def sweep(problem: str, grid: Mapping[str, Any], *, x0=None, simulate_options: M
     path = _store_path(store) if store is not None else None
     group, meta = _open_store(path, plan, chunk_size) if path is not None else (None, None)
     shape = plan.shape
+    probe = None
     if group is not None:
         block = tuple(meta["chunk_shape"])
         labels = None if meta["labels"] is None else tuple(meta["labels"])
@@ -549,6 +551,8 @@ def sweep(problem: str, grid: Mapping[str, Any], *, x0=None, simulate_options: M
     n_loaded = int(done.sum())
     pending = [b for b in _blocks(shape, block) if not done[b].all()]
     timing = _run(plan, pending, arrays, client, progress, time_limit)
+    if probe is not None:  # its kernel compile (or cache load) counts: it is the first batch of the process
+        timing["probe_time"], timing["compile_time"] = probe["wall"], timing["compile_time"] + probe["compile"]
     outcomes, message, done = arrays.load()
     failures = {idx: str(message[idx]) for idx in zip(*np.nonzero(message != ""))}
     failures = {tuple(int(i) for i in idx): text for idx, text in failures.items()}

@@ -42,13 +42,15 @@ def distance_to_rest_segment(y) -> float:
 CLASSES = ("approaches the rest segment", "moves away", "undecided", "failed")
 
 
-def classify(batch, factor: float = 0.1) -> np.ndarray:
+def classify(batch, factor: float = 0.1, away: float = 4.0) -> np.ndarray:
     """Sweep outcome: whether each member of a Watt batch goes to the rest segment (codes into :data:`CLASSES`).
 
     With ``d`` the distance to the segment (:func:`distance_to_rest_segment`): 0 — at the end ``d`` is at most
-    ``factor`` times its value at the start (or below 1e-6); 1 — it is at least its value at the start, or the
-    run blew up; 2 — in between by the end of the run (the approach is geometric, one sliding phase after
-    another, and slows down near ``AB = 1``); 3 — the run failed otherwise.
+    ``factor`` times its value at the start (or below 1e-6); 1 — it is at least ``away`` times its value at the
+    start (for ``AB < 1`` the oscillation grows exponentially), or the run blew up; 2 — in between by the end
+    of the run (the approach is geometric, one sliding phase after another, slows down near ``AB = 1`` and
+    need not be monotone: at ``AB = 1.04`` the distance exceeds its start's at ``t = 60``); 3 — the run failed
+    otherwise.
     """
     def distance(y):
         return np.hypot(np.hypot(y[:, 0], y[:, 2]), np.maximum(0.0, np.abs(y[:, 1]) - 1.0))
@@ -57,7 +59,7 @@ def classify(batch, factor: float = 0.1) -> np.ndarray:
         d0, d1 = distance(batch.extras["x0"]), distance(batch.x_final)
         blew_up = ~np.isfinite(d1) | np.array([str(st) == "nonfinite" for st in batch.status])
         near = batch.success & ((d1 <= factor * d0) | (d1 <= 1e-6))
-        away = blew_up | (batch.success & (d1 >= d0) & ~near)
+        away = blew_up | (batch.success & (d1 >= away * d0) & ~near)
     codes = np.where(near, 0, np.where(away, 1, np.where(batch.success, 2, 3)))
     return codes.astype(np.int8)
 

@@ -94,12 +94,14 @@ def test_sphinx_build_has_no_warnings(tmp_path):
 
 #: Files a page's examples write (checked after they ran).
 WRITES = {"docs/first_hour.md": {"oscillator.png", "oscillator.npz", "oscillator.csv"},
-          "docs/batch.md": {"drill_batch.png"}, "docs/results.md": {"watt.npz", "watt.csv"}}
+          "docs/batch.md": {"drill_batch.png"}, "docs/results.md": {"watt.npz", "watt.csv"},
+          "docs/sweeps.md": {"watt_region.zarr"}}
 
 
 @pytest.mark.parametrize("page", [pytest.param(page, marks=needs_source(page))
                                   for page in ["README.md", "docs/getting_started.md", "docs/systems.md",
-                                               "docs/first_hour.md", "docs/batch.md", "docs/results.md",
+                                               "docs/first_hour.md", "docs/batch.md", "docs/sweeps.md",
+                                               "docs/results.md",
                                                "docs/event.md", "docs/timestepping.md"]])
 def test_code_examples_in_pages_run(page, tmp_path, monkeypatch):
     """Every ```python block of the page, in order, in one namespace (in a scratch directory)."""

@@ -205,6 +205,30 @@ def test_region_map_colours_each_outcome():
     assert legend == ["converges", "drill stuck"]
     with pytest.raises(ns.ProblemError, match="shape"):
         plot.region_map(outcomes.T, x, y)
+    ordered = plot.region_map(outcomes, x, y, order=["stuck", "absent", "converges"])  # a classifier's order
+    codes = np.asarray(ordered.axes[0].collections[0].get_array()).reshape(2, 3)
+    np.testing.assert_array_equal(codes, [[0, 1, 1], [0, 0, 1]])
+    assert [t.get_text() for t in ordered.axes[0].get_legend().get_texts()] == ["stuck", "converges"]
+
+
+@pytest.mark.parametrize("name, title, xlabel, ylabel, curve", [
+    ("drill_safe_load", "corollary: γ0 = 0, start s = y = x = 0", "c = R/L", "γ1 (load after the jump)",
+     "γ1 = min(a/2, 2c²)"),
+    ("drill_safe_load_theorem", "the theorem's conditions", "M (locking friction: upper bound M γ)",
+     "γ1 (load after the jump)", "3(M²+2M)γ1² − 8c²γ1 + 3ac² = 0"),
+    ("chua_basin", "through the equilibria", "x1", "x3", "equilibria 0, ±E"),
+    ("watt_andronov_mayer", "rest segment", "A", "B", "AB = 1"),
+])
+def test_region_figures_quick(name, title, xlabel, ylabel, curve):
+    from nonsmooth import figures
+
+    fig = figures.draw(name, quick=True)
+    ax = fig.axes[0]
+    assert title in ax.get_title() and ax.get_xlabel() == xlabel and ax.get_ylabel() == ylabel
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert any(curve in text for text in legend), legend
+    n = figures.REGIONS[name]["n"][1]
+    assert np.asarray(ax.collections[0].get_array()).size == n * n  # the quick grid, every point classified
 
 
 def _inside(inner, outer, tol=1.0):

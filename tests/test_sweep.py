@@ -235,3 +235,12 @@ def test_dask_local_cluster_on_loopback_gives_the_local_result(tmp_path):
     np.testing.assert_array_equal(remote.outcomes, local.outcomes)
     np.testing.assert_array_equal(stored.outcomes, local.outcomes)
     assert stored.n_computed == 6
+
+
+def test_check_region_reclassifies_a_sample_with_a_finer_step_and_a_longer_run():
+    from nonsmooth.figures import check_region
+
+    report = check_region("drill_safe_load", sample=40, seed=1)
+    assert report["points"] == 40 and sum(report["classes"].values()) == 40
+    assert report["finer_h"] == 40  # h = 0.1 decides the drill's convergence as h = 0.02 does
+    assert report["longer_t"] == 40 - sum(1 for d in report["disagree"] if d[3] == "longer t")
