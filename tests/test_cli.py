@@ -2,6 +2,7 @@
 
 import io
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -411,3 +412,33 @@ def test_progress_log_erases_the_line_before_printing(capsys):
     progress.log("again")
     assert stream.getvalue() == "\r\033[K"  # nothing drawn, nothing erased
 
+
+
+def test_sweep_sigterm_keeps_finished_chunks_and_the_same_command_resumes(tmp_path):
+    zarr = pytest.importorskip("zarr")
+    store = tmp_path / "region.zarr"
+    argv = [sys.executable, "-m", "nonsmooth", "sweep", "watt", "-g", "A=0.5:3:8", "-g", "B=0.5:3:8", "--h", "1e-4",
+            "--t-end", "60", "--chunk-size", "2", "--outcome", "final_state", "--store", str(store)]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 240
+        done = 0
+        while time.monotonic() < deadline and proc.poll() is None and done < 8:
+            try:
+                done = int(np.sum(zarr.open_group(str(store), mode="r")["done"][...]))
+            except Exception:  # not created yet
+                pass
+            time.sleep(0.01)
+        assert proc.poll() is None, proc.communicate()
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130 and "nonsmooth: interrupted" in err
+    written = int(np.sum(zarr.open_group(str(store), mode="r")["done"][...]))
+    assert 8 <= written < 64
+    resumed = subprocess.run(argv, capture_output=True, text=True, timeout=240)
+    assert resumed.returncode == 0, resumed.stderr
+    assert f"computed {64 - written}, loaded {written}" in resumed.stdout

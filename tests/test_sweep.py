@@ -244,3 +244,22 @@ def test_check_region_reclassifies_a_sample_with_a_finer_step_and_a_longer_run()
     assert report["points"] == 40 and sum(report["classes"].values()) == 40
     assert report["finer_h"] == 40  # h = 0.1 decides the drill's convergence as h = 0.02 does
     assert report["longer_t"] == 40 - sum(1 for d in report["disagree"] if d[3] == "longer t")
+
+
+def hangs_on_chunks(batch):
+    """An outcome that hangs (3 s) on any chunk of more than one member: the one-point probe passes."""
+    if batch.size > 1:
+        time.sleep(3.0)
+    return final_state(batch)
+
+
+def test_time_limit_cancels_hung_chunks_on_dask_and_records_them():
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+        t0 = time.monotonic()
+        res = sweep("watt", WATT, simulate_options=SHORT, outcome=hangs_on_chunks, chunk_size=3, client=client,
+                    time_limit=0.5)
+        assert time.monotonic() - t0 < 2.5  # did not wait for the hung chunks
+    assert len(res.failures) == 6 and all("time_limit = 0.5 s" in m for m in res.failures.values())
+    assert np.all(np.isnan(res.outcomes))
