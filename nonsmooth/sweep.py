@@ -22,7 +22,7 @@ the origin)::
     res = nonsmooth.sweep("drill", {"c": np.linspace(0.2, 1.5, 200), "gamma1": np.linspace(0, 1.3, 200),
                                     "gamma0": [0.0], "tau": [0.0]},
                           x0=[0.0, 0.0, 0.0], outcome="classify",
-                          simulate_options={"h": 0.05, "t_span": (0.0, 100.0)}, store="region.zarr")
+                          simulate_options={"h": 0.1, "t_span": (0.0, 100.0)}, store="region.zarr")
 """
 
 from __future__ import annotations
