@@ -197,10 +197,11 @@ def is_p_matrix(M: np.ndarray, rtol: float = 1e-12) -> bool | None:
         return None
     from itertools import combinations
 
+    scaled = M / scale  # minors of M / s are those of M over s^k: no overflow of s^k for a huge M
     for k in range(1, m + 1):
         idx = np.array(list(combinations(range(m), k)), dtype=np.intp)
-        minors = np.linalg.det(M[idx[:, :, None], idx[:, None, :]])
-        if not np.all(minors > rtol * scale ** k):
+        minors = np.linalg.det(scaled[idx[:, :, None], idx[:, None, :]])
+        if not np.all(minors > rtol):
             return False
     return True
 

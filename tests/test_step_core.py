@@ -188,9 +188,13 @@ def test_a_diverging_run_is_never_a_success(compiled):
 def test_a_diverging_m2_run_is_never_a_success():
     A = np.array([[1.0, -5.0], [5.0, 1.0]])
     system = ns.LinearSystem(A, np.eye(2), np.eye(2), ns.Sign())
-    for compiled in (True, False):
+    for compiled in (None, False):
         r = ns.simulate(system, [1.0, 0.0], (0.0, 2000.0), h=0.5, theta=0.0, compiled=compiled, throw=False)
         assert r.status == "nonfinite" and not r.success, (compiled, r.status)
+    # a destabilising relay (λ ∈ Sign(q + hλ) has several solutions): not the compiled loop's to decide
+    assert r.extras["loop"] == "numpy"
+    with pytest.raises(ns.ProblemError, match="neither a P-matrix nor monotone"):
+        ns.simulate(system, [1.0, 0.0], (0.0, 2000.0), h=0.5, theta=0.0, compiled=True)
 
 
 def test_a_function_changing_shape_mid_run_is_named_with_step_and_time():

@@ -107,10 +107,11 @@ def _lex_min_row(T, d, rows, count, n):
     return rows[0]
 
 
-# The three inner operations of the kernel, each in two implementations that do the
+# The inner operations of the kernel, each in two implementations that do the
 # same floating-point operations: vectorized numpy (fast in plain Python) and
-# explicit loops (what numba compiles best, registered by ``_jit`` as their
-# numba overloads). The kernel itself is one function for both.
+# explicit loops (what numba compiles best — and quickest: no broadcasting, no BLAS
+# call, no shape-error formatting — registered by ``_jit`` as their numba
+# overloads). The kernel itself is one function for both.
 
 
 def _pivot(T, r, c):
@@ -193,6 +194,69 @@ def _ratio_row_loops(T, c, basis, rows):
     return _lex_min_row(T, T[:, c], rows, count, n)
 
 
+def _fill_tableau(T, M, q):
+    """``T = [I | −M | −e | q]`` (``T`` zero on entry)."""
+    n = q.shape[0]
+    T[:, :n] = np.eye(n)
+    T[:, n:2 * n] = -M
+    T[:, 2 * n] = -1.0
+    T[:, 2 * n + 1] = q
+
+
+def _fill_tableau_loops(T, M, q):
+    n = q.shape[0]
+    for i in range(n):
+        T[i, i] = 1.0
+        for j in range(n):
+            T[i, n + j] = -M[i, j]
+        T[i, 2 * n] = -1.0
+        T[i, 2 * n + 1] = q[i]
+
+
+def _product(A, B):
+    """``A @ B``."""
+    return A @ B
+
+
+def _product_loops(A, B):
+    out = np.zeros((A.shape[0], B.shape[1]))
+    for i in range(A.shape[0]):
+        for k in range(A.shape[1]):
+            a = A[i, k]
+            if a != 0.0:
+                for j in range(B.shape[1]):
+                    out[i, j] += a * B[k, j]
+    return out
+
+
+def _product_plus(A, B, C):
+    """``A @ B + C``."""
+    return A @ B + C
+
+
+def _product_plus_loops(A, B, C):
+    out = _product(A, B)
+    for i in range(out.shape[0]):
+        for j in range(out.shape[1]):
+            out[i, j] += C[i, j]
+    return out
+
+
+def _affine(A, x, c):
+    """``A @ x + c``."""
+    return A @ x + c
+
+
+def _affine_loops(A, x, c):
+    out = np.empty(A.shape[0])
+    for i in range(A.shape[0]):
+        acc = c[i]
+        for k in range(A.shape[1]):
+            acc += A[i, k] * x[k]
+        out[i] = acc
+    return out
+
+
 def _refine(T, A, basis, q):
     """One step of iterative refinement of the basic solution ``x_B = B⁻¹q`` (in place).
 
@@ -254,11 +318,7 @@ def lemke_kernel(M, q, max_pivots):
         return z, 0, 0
     z0 = 2 * n
     T = np.zeros((n, 2 * n + 2))
-    for i in range(n):
-        T[i, i] = 1.0
-    T[:, n:z0] = -M
-    T[:, z0] = -1.0
-    T[:, z0 + 1] = q
+    _fill_tableau(T, M, q)
     A = T[:, :z0 + 1].copy()  # [I | −M | −e], for the final refinement
     basis = np.arange(n)
     rows = np.empty(n, dtype=np.int64)
@@ -327,15 +387,15 @@ def box_reduction(M, lb, ub):
             P[i, e] = -1.0
             R[i, i] = 1.0
             R[e, i] = -1.0
-    M_lcp = R @ (M @ P) + N
-    q_off = R @ (M @ z_base) + c
+    M_lcp = _product_plus(R, _product(M, P), N)
+    q_off = _affine(R, _affine(M, z_base, np.zeros(m)), c)
     return M_lcp, R, q_off, P, z_base
 
 
 def lemke_affine_kernel(M_lcp, R, q_off, P, z_base, q, max_pivots):
     """Solve the reduced LCP ``(M_lcp, R q + q_off)`` and map back ``z = z_base + P x``."""
-    x, code, pivots = lemke_kernel(M_lcp, R @ q + q_off, max_pivots)
-    return z_base + P @ x, code, pivots
+    x, code, pivots = lemke_kernel(M_lcp, _affine(R, q, q_off), max_pivots)
+    return _affine(P, x, z_base), code, pivots
 
 
 def lemke_box_kernel(M, q, lb, ub, max_pivots):
@@ -359,6 +419,10 @@ def _jit(name: str):
         overload(_pivot)(lambda T, r, c: _pivot_loops)
         overload(_ratio_row)(lambda T, c, basis, rows: _ratio_row_loops)
         overload(_refine)(lambda T, A, basis, q: _refine_loops)
+        overload(_fill_tableau)(lambda T, M, q: _fill_tableau_loops)
+        overload(_product)(lambda A, B: _product_loops)
+        overload(_product_plus)(lambda A, B, C: _product_plus_loops)
+        overload(_affine)(lambda A, x, c: _affine_loops)
         for helper in (_lex_min_row, lemke_kernel, box_reduction, lemke_affine_kernel):
             register_jitable(helper)
         for fn in (lemke_kernel, lemke_affine_kernel, lemke_box_kernel):

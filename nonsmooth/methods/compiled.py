@@ -97,6 +97,9 @@ USER_F = USER_JAC_F = USER_G = USER_JAC_G = USER_GMAT = None
 F = JAC_F = GOUT = JAC_G = GMAT = GLAM = JAC_GLAM = FD_TARGET = LINEARISE = BEGIN = OUTPUT = None
 EVENTS = EVENT_HEAD = EVENT_TAIL = CHECK_EVENTS = None
 HAS_ARGS = LINEAR = CONSTANT_G = False
+#: Whether the specialised loop is for ``m = 1`` (a compile-time constant: the other branch of the one-step
+#: solve is pruned before typing, which halves the compile of a loop).
+SCALAR_STEP = False
 
 
 # -- the skeleton ------------------------------------------------------------------------------------
@@ -188,7 +191,7 @@ def run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
                 if not np.isfinite(qs[i]):
                     return NONFINITE_STATE, k
             first = counters[COUNT_HAVE_MODE] == 0
-            if m == 1:  # scalars in and out (kernels.solve_scalar): the common case at a few ns
+            if SCALAR_STEP:  # m = 1, scalars in and out (kernels.solve_scalar): the common case at a few ns
                 solved, z, md, amb, res = solve_scalar(Ms[0, 0], qs[0], lbs[r, 0], ubs[r, 0], slbs[r, 0],
                                                        subs[r, 0], lam_i[0], mode_i[0], first)
                 lam_i[0] = z
@@ -752,7 +755,7 @@ def _bind(pyfunc, g: dict, name: str, tag: str, cache: bool, inline: bool = Fals
 
 
 def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: bool = True,
-               bounds: dict | None = None, events: tuple = ()):
+               bounds: dict | None = None, events: tuple = (), scalar: bool = False):
     """The compiled ``(run, tabulate_bounds)`` for a model; compiled on first use, cached on disk.
 
     Parameters
@@ -771,6 +774,9 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
     events : tuple of callables
         User event functions ``g(t, x[, p])``, chained into one slot ``EVENTS(t, x, p, out, 0)`` that
         fills ``out[i] = g_i`` (:func:`events_link`).
+    scalar : bool
+        ``m = 1`` (kind ``"nonlinear"``): the loop compiles the scalar one-step solve only; otherwise the
+        ``m > 1`` one only.
     """
     bounds = bounds or {}
     slots = {**user, **bounds, **{f"EVENT_{i:03d}": fn for i, fn in enumerate(events)}}
@@ -780,7 +786,8 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
     for path in _OWN_SOURCES:
         with open(path, "rb") as fh:
             own.append(fh.read())
-    h = hashlib.sha256(repr((kind, has_args, constant_G, numba.__version__, [k[:2] for k in keys])).encode())
+    scalar = scalar or kind == "lti_scalar"
+    h = hashlib.sha256(repr((kind, has_args, constant_G, scalar, numba.__version__, [k[:2] for k in keys])).encode())
     for blob in own:
         h.update(blob)
     tag = h.hexdigest()[:20]
@@ -789,7 +796,7 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
     cache = all(k[2] for k in keys)
     g = dict(globals())
     g.update(fns)
-    g.update(HAS_ARGS=has_args, CONSTANT_G=constant_G, LINEAR=kind != "nonlinear")
+    g.update(HAS_ARGS=has_args, CONSTANT_G=constant_G, LINEAR=kind != "nonlinear", SCALAR_STEP=scalar)
     if kind == "lti_scalar":
         plan = []
     elif kind == "lti":

@@ -229,18 +229,17 @@ def solve_in_mode(M, q, lb, ub, guess, z, idx, A, b):
 
 
 #: Work arrays of :func:`solve_box` for ``m`` components (:func:`box_work`).
-BoxWork = namedtuple("BoxWork", "guess idx A b Z")
+BoxWork = namedtuple("BoxWork", "guess idx A b held")
 
 
 @_njit
 def box_work(m):
     """Preallocated work arrays of :func:`solve_box`.
 
-    A mode guess, the interior index, the interior system, and rows for the ``2m`` one-change candidates and
-    the previous mode's solution.
+    A mode guess, the interior index, the interior system and the previous mode's solution.
     """
     return BoxWork(np.empty(m, dtype=np.int8), np.empty(m, dtype=np.int64), np.empty((m, m)), np.empty((m, 1)),
-                   np.empty((2 * m + 1, m)))
+                   np.empty(m))
 
 
 @_inline
@@ -279,40 +278,22 @@ def scalar_branches(M, q, lb, ub, slb, sub, prev_z, prev_mode, first):
 
 @_njit
 def solve_box(Ms, qs, lb, ub, lam, mode, first, counters, work):
-    """m > 1, monotone: the mode policy's candidates in its order, then Lemke on the box VI.
+    """m > 1, monotone: the previous step's mode (:func:`solve_in_mode`), else Lemke on the box VI.
 
-    Returns ``(solved, ambiguous, pivots)``. The previous step's mode is tried
-    first (:func:`solve_in_mode`; no mode change), then every mode differing in
-    one component (one change; when several hold, :func:`select` keeps one and
-    the step is flagged ambiguous), then Lemke's method. ``work``: :func:`box_work`.
+    Returns ``(solved, ambiguous, pivots)``; ``work``: :func:`box_work` (no allocation per step). Lemke,
+    not a search over the neighbouring modes, follows a failed guess: where a step's multipliers form a
+    continuum (the rectifier's diodes, x unique) Lemke's vertex is Siconos' — a one-change search
+    measured 1.6× faster on the diode bridge picked another λ there (6.4 against 0).
     """
     m = qs.shape[0]
-    guess, idx, A, b, Z = work
+    guess, idx, A, b, held = work
     if not first:
-        held = Z[2 * m]
         if solve_in_mode(Ms, qs, lb, ub, mode, held, idx, A, b):
             for j in range(m):
                 lam[j] = held[j]
             modes_of(Ms, qs, lam, mode)
             counters[2] += 1
             return True, False, 0
-        count = 0
-        for i in range(m):
-            for md in (MODE_LOWER, MODE_INTERIOR, MODE_UPPER):
-                if md == mode[i]:
-                    continue
-                for j in range(m):
-                    guess[j] = mode[j]
-                guess[i] = md
-                if solve_in_mode(Ms, qs, lb, ub, guess, Z[count], idx, A, b):
-                    count += 1
-        if count > 0:
-            c = select(Z, count, Ms, qs, mode, lam, False) if count > 1 else 0
-            for j in range(m):
-                lam[j] = Z[c, j]
-            modes_of(Ms, qs, lam, mode)
-            counters[2] += 1
-            return True, count > 1, 0
     counters[3] += 1
     size = m  # of the reduced LCP (lemke.box_reduction): one more unknown per doubly bounded or free component
     for i in range(m):
@@ -321,7 +302,8 @@ def solve_box(Ms, qs, lb, ub, lam, mode, first, counters, work):
     z, code, pivots = _lemke_box(Ms, qs, lb, ub, _max_pivots(size))
     if code != 0:
         return False, False, pivots
-    lam[:] = z
+    for j in range(m):  # a loop, not lam[:] = z (whose shape check compiles numba's error formatting)
+        lam[j] = z[j]
     modes_of(Ms, qs, lam, mode)
     return True, False, pivots
 

@@ -358,7 +358,7 @@ def specialised_for(system, m: int, events: tuple = ()) -> core.Specialised:
         return core.specialise("lti_scalar" if m == 1 else "lti", {}, has_args=has_args, bounds=bounds,
                                events=events)
     return core.specialise("nonlinear", _model_functions(system), has_args=has_args,
-                           constant_G=system._G_const is not None, bounds=bounds, events=events)
+                           constant_G=system._G_const is not None, bounds=bounds, events=events, scalar=m == 1)
 
 
 class StepEvents:
