@@ -517,9 +517,9 @@ def _method_options(args, t_span, p=None) -> tuple[dict[str, Any], str]:
 
     An option that does not apply to the method is an error.
     """
-    given = {k: getattr(args, k) for k in ("h", "theta", "backend", "rtol", "atol", "eps")
-             if getattr(args, k) is not None}
-    applies = {"timestepping": {"h", "theta", "backend"}, "event": {"rtol", "atol"},
+    given = {k: getattr(args, k) for k in ("h", "theta", "backend", "rtol", "atol", "eps", "save_every")
+             if getattr(args, k, None) is not None}
+    applies = {"timestepping": {"h", "theta", "backend", "save_every"}, "event": {"rtol", "atol"},
                "regularized": {"eps", "rtol", "atol"}}[args.method]
     wrong = sorted(set(given) - applies)
     if wrong:
@@ -531,6 +531,8 @@ def _method_options(args, t_span, p=None) -> tuple[dict[str, Any], str]:
     if args.method == "timestepping":
         opts, note = _step_defaults(args, p, t_span)
         opts["backend"] = given.get("backend", "auto")
+        if "save_every" in given:
+            opts["save_every"] = given["save_every"]
     else:
         for k in sorted(applies):
             opts[k] = given.get(k, CLI_DEFAULTS[k])
@@ -826,6 +828,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"absolute tolerance, event/regularized (default {CLI_DEFAULTS['atol']:g})")
     p.add_argument("--eps", type=float,
                    help=f"regularization ε for --method regularized (default {CLI_DEFAULTS['eps']:g})")
+    p.add_argument("--save-every", type=int, metavar="K",
+                   help="timestepping: keep every K-th step (the last always), for long runs (default 1)")
     p.add_argument("--out", metavar="FILE", help="write the trajectory to FILE.npz or FILE.csv")
     p.add_argument("--plot", metavar="FILE", help="write an overview figure (FILE.png, .pdf, .svg; needs matplotlib)")
     force_arg(p)

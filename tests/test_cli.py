@@ -327,6 +327,18 @@ def test_simulate_takes_h_and_theta_from_the_problem_when_not_given(capsys):
     assert code == 0 and "h = 0.01, theta = 1," in out and "defaults" not in out
 
 
+def test_a_run_too_big_for_memory_is_refused_with_the_save_every_hint(capsys, tmp_path):
+    code, out, err = run(capsys, "simulate", "watt", "--h", "1e-9")
+    assert code != 0 and "more than half the memory available" in err and "--save-every" in err
+    path = tmp_path / "watt.npz"
+    code, out, err = run(capsys, "simulate", "watt", "--h", "1e-3", "--save-every", "1000", "--out", str(path))
+    assert code == 0, err
+    res = ns.load(path)
+    assert res.t.size == len(range(0, 30001, 1000)) and res.meta["options"]["save_every"] == 1000
+    code, out, err = run(capsys, "simulate", "watt", "--method", "event", "--save-every", "10")
+    assert code != 0 and "--save-every do(es) not apply to --method event" in err
+
+
 def test_progress_draws_only_when_enabled_and_erases_itself():
     stream = io.StringIO()
     with cli.Progress("working", stream=stream, enabled=True, delay=0.0, interval=0.02) as progress:
