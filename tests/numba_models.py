@@ -85,3 +85,14 @@ def f_shrinks(t, x, p):
     if t <= p[3]:
         out[1] = -p[0] * np.sin(x[0]) - p[1] * x[1]
     return out
+
+
+@numba.njit(cache=True)
+def f_cube(t, x):
+    """``x' = x³``: blows up at ``t = 1/(2 x0²)``."""
+    return x**3
+
+
+@numba.njit(cache=True)
+def g_first(t, x):
+    return x[:1].copy()

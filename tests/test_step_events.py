@@ -271,3 +271,18 @@ def test_compiled_m2_refuses_step_matrices_with_isolated_multiple_solutions():
 def test_the_step_size_is_a_positive_number_not_a_string_or_a_bool(watt, bad):
     with pytest.raises(ns.ProblemError, match="h must be a positive"):
         ns.simulate(watt, h=bad)
+
+
+@pytest.mark.parametrize("compiled", [None, False])
+def test_newton_once_through_a_blow_up_is_refused_not_garbage(compiled):
+    from numba_models import f_cube, g_first
+
+    system = ns.NonlinearSystem(f=f_cube, G=[[0.0]], g=g_first, law=ns.Sign())  # x' = x³ from 2: t* = 1/8
+    r = ns.simulate(system, [2.0], (0.0, 1.0), h=0.01, newton="once", compiled=compiled, throw=False)
+    assert r.extras["loop"] == ("numpy" if compiled is False else "compiled")
+    assert r.status == "newton_failed" and "single linearisation" in r.message
+    assert r.t[-1] < 0.125 and np.all(r.x > 0)  # stopped before the blow-up, every kept state on the branch
+    drill = ns.get_problem("drill")
+    ok = ns.simulate(drill, h=1e-3, newton="once", compiled=compiled, t_span=(0.0, 5.0))
+    full = ns.simulate(drill, h=1e-3, compiled=compiled, t_span=(0.0, 5.0))
+    assert ok.success and np.abs(ok.x[-1] - full.x[-1]).max() < 1e-3  # a good linearisation is kept

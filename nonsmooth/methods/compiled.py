@@ -91,11 +91,14 @@ NONFINITE_EVENT, EVENTS_PENDING = 7, 8
 MODEL_ERROR, TIME_LIMIT, MAX_STEPS = 9, 10, 11
 #: A compiled model function returned an array of another shape than at the start (checked every call).
 MODEL_SHAPE = 12
+#: ``newton="once"``: the single linearisation's step does not satisfy the step equations
+#: (:func:`nonsmooth.methods.kernels.once_step_holds`).
+LINEARISATION = 13
 
 # Slots: bound per model by :func:`specialise` (placeholders here, never called as such).
 USER_F = USER_JAC_F = USER_G = USER_JAC_G = USER_GMAT = None
 F = JAC_F = GOUT = JAC_G = GMAT = GLAM = JAC_GLAM = FD_TARGET = LINEARISE = BEGIN = OUTPUT = None
-EVENTS = EVENT_HEAD = EVENT_TAIL = CHECK_EVENTS = None
+EVENTS = EVENT_HEAD = EVENT_TAIL = CHECK_EVENTS = ONCE_HOLDS = None
 HAS_ARGS = LINEAR = CONSTANT_G = False
 #: Whether the specialised loop is for ``m = 1`` (a compile-time constant: the other branch of the one-step
 #: solve is pruned before typing, which halves the compile of a loop).
@@ -222,6 +225,9 @@ def run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
                 break
         if not converged:
             return NEWTON, k
+        if not LINEAR:
+            if max_newton == 1 and not ONCE_HOLDS(tk1, hk, x, xi, lam_i, explicit, p, data, theta, newton_tol):
+                return LINEARISATION, k
         events = CHECK_EVENTS(k, tk1, x, xi, p, ev) if with_events else 0
         if events < 0:
             return NONFINITE_EVENT, k
@@ -340,6 +346,11 @@ def lti_linearise(tk, tk1, hk, last, r, x, xi, lam_i, explicit, p, data, ta, te,
             acc += data.C[i, j] * x_free[j]
         qs[i] = data.sign[i] * acc
     return OK, (data.Bhl if last else data.Bh), (data.Msl if last else data.Ms)
+
+
+def lti_once_holds(tk1, hk, x, xi, lam, explicit, p, data, theta, newton_tol):
+    """An LTI step is exact in one linear solve (never called: the loop tests ``LINEAR`` first)."""
+    return True
 
 
 def lti_output(tk1, r, x, lam, p, data, te, y):
@@ -519,6 +530,15 @@ def newton_linearise(tk, tk1, hk, last, r, x, xi, lam_i, explicit, p, data, ta, 
                 acc += gx[i, k] * H[k, j]
             Ms[i, j] = data.sign[i] * acc
     return OK, H, Ms
+
+
+def newton_once_holds(tk1, hk, x, xi, lam, explicit, p, data, theta, newton_tol):
+    """:func:`~nonsmooth.methods.kernels.once_step_holds` at the step's end, ``f`` and ``G`` evaluated there."""
+    xmax = 0.0
+    for i in range(x.shape[0]):
+        xmax = max(xmax, abs(xi[i]))
+    return kernels.once_step_holds(x, xi, F(tk1, xi, lam, p, data), GMAT(tk1, xi, lam, p, data), lam, explicit, hk,
+                                   theta, newton_tol * (1.0 + xmax))
 
 
 def newton_output(tk1, r, x, lam, p, data, te, y):
@@ -800,13 +820,15 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
     if kind == "lti_scalar":
         plan = []
     elif kind == "lti":
-        plan = [("BEGIN", lti_begin), ("LINEARISE", lti_linearise), ("OUTPUT", lti_output)]
+        plan = [("BEGIN", lti_begin), ("LINEARISE", lti_linearise), ("OUTPUT", lti_output),
+                ("ONCE_HOLDS", lti_once_holds)]
     else:
         plan = [("F", f_user), ("GOUT", g_user), ("GMAT", gmat_constant if constant_G else gmat_user),
                 ("JAC_F", jac_f_user if "USER_JAC_F" in fns else ("F", fd_jacobian)),
                 ("JAC_G", jac_g_user if "USER_JAC_G" in fns else ("GOUT", fd_jacobian)),
                 ("GLAM", glam), ("JAC_GLAM", ("GLAM", fd_jacobian)),
-                ("BEGIN", newton_begin), ("LINEARISE", newton_linearise), ("OUTPUT", newton_output)]
+                ("BEGIN", newton_begin), ("LINEARISE", newton_linearise), ("OUTPUT", newton_output),
+                ("ONCE_HOLDS", newton_once_holds)]
     for slot, what in plan:
         if isinstance(what, tuple):  # a finite-difference Jacobian of the slot named first
             target, pyfunc = what

@@ -309,6 +309,29 @@ def solve_box(Ms, qs, lb, ub, lam, mode, first, counters, work):
 
 
 @_njit
+def once_step_holds(x, x_new, fx, Gx, lam, explicit, hk, theta, floor):
+    """Whether a ``newton="once"`` step satisfies its own step equations to half the step.
+
+    The defect ``d = x⁺ − x − h(θ f(t⁺, x⁺) + (1−θ) f(t, x)) − h G(t⁺, x⁺) λ`` of the single
+    linearisation is ``O(h ‖∂²f‖ ‖Δx‖²)`` where the linearisation is good; ``‖d‖∞ > ½ ‖x⁺ − x‖∞ + floor``
+    means it is not (a blow-up, a step far too large for the curvature), and the step is refused.
+    ``explicit`` is ``(1−θ) f(t, x)`` (or zeros).
+    """
+    n = x.shape[0]
+    if fx.shape[0] != n or Gx.shape[0] != n or Gx.shape[1] != lam.shape[0]:
+        return False
+    defect = 0.0
+    step = 0.0
+    for i in range(n):
+        acc = x_new[i] - x[i] - hk * (theta * fx[i] + explicit[i])
+        for j in range(lam.shape[0]):
+            acc -= hk * Gx[i, j] * lam[j]
+        defect = max(defect, abs(acc))
+        step = max(step, abs(x_new[i] - x[i]))
+    return defect <= 0.5 * step + floor
+
+
+@_njit
 def gauss_solve_inplace(LU, X):
     """Solve ``A X = B`` by Gaussian elimination with partial pivoting, ``LU = A`` and ``X = B`` overwritten.
 

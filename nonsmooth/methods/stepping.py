@@ -24,6 +24,7 @@ from ..onestep import BoxVI
 from . import kernels
 from .compiled import (
     EVENTS_PENDING,
+    LINEARISATION,
     MODEL_ERROR,
     NEWTON,
     NO_SOLUTION,
@@ -202,6 +203,14 @@ class NewtonProvider:
         x_free, H = xi - sol[:, 0], sol[:, 1:]
         return OK, x_free, H, gx @ H + self.D, gv + gx @ (x_free - xi), None
 
+    def once_holds(self, tk1, hk, x, x_new, lam, explicit, newton_tol) -> bool:
+        """:func:`~nonsmooth.methods.kernels.once_step_holds` at the step's end (``newton="once"``)."""
+        n = x.size
+        explicit = np.broadcast_to(np.asarray(explicit, dtype=float), (n,))
+        floor = newton_tol * (1.0 + float(np.max(np.abs(x_new))))
+        return bool(kernels.once_step_holds(x, x_new, self.system.f_at(tk1, x_new), self.system.G_at(tk1, x_new),
+                                            lam, np.ascontiguousarray(explicit), hk, self.theta, floor))
+
     def output(self, t, x, lam, inputs):
         return self.system.g_at(t, x) + self.D @ lam
 
@@ -273,6 +282,9 @@ def _step(provider, solver, grid, k, k0, rows, bounds_rows, input_rows, newton_t
             break
     if not converged:
         return NEWTON, f"last |dx| = {dx:.3e}"
+    if not provider.linear and max_newton == 1 and not provider.once_holds(tk1, hk, x, xi, lam_i, explicit,
+                                                                             newton_tol):
+        return LINEARISATION, ""
     happened = events.step(k, tk1, x, xi) if events is not None else 0
     if happened < 0:
         return NONFINITE_EVENT, ""

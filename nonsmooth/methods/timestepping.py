@@ -77,6 +77,9 @@ OUTCOMES = {
     core.NONFINITE_MODEL: (RunStatus.NONFINITE, "a model function returned NaN or inf"),
     core.NONFINITE_EVENT: (RunStatus.NONFINITE, "an event function returned NaN or inf"),
     core.MODEL_ERROR: (RunStatus.MODEL_ERROR, "a model function failed"),
+    core.LINEARISATION: (RunStatus.NEWTON_FAILED, "newton='once': the step's single linearisation leaves a defect "
+                                                  "of the step equations above half the step (use newton='full' or "
+                                                  "a smaller h)"),
     core.MODEL_SHAPE: (RunStatus.MODEL_ERROR, "a model function (f, jac_f, G, g or jac_g) returned an array of "
                                               "another shape than at the start"),
     core.TIME_LIMIT: (RunStatus.TIME_LIMIT, "the wall-clock limit time_limit was reached"),
