@@ -93,11 +93,34 @@ class _Stop(Exception):
         self.status, self.message = status, message
 
 
-class _Model:
-    """The system as one switching function ``y = g(t, x)`` and a field affine in ``λ``."""
+def _guarded(name: str, fn, t, *rest, size: int | None = None) -> np.ndarray:
+    """``fn(t, *rest)`` as a float array, or a ProblemError naming ``name`` and the time.
 
-    def __init__(self, system):
+    An exception inside ``fn``, or (with ``size``) an array of another size, is a
+    :class:`~nonsmooth.ProblemError` (the run stops; ``throw=False`` keeps its partial result).
+    """
+    try:
+        out = np.asarray(fn(t, *rest), dtype=float)
+    except ProblemError:
+        raise
+    except Exception as exc:
+        raise ProblemError(f"{name} raised {type(exc).__name__} at t = {float(t):.6g}: {exc}") from exc
+    if size is not None and out.size != size:
+        raise ProblemError(f"{name} returned shape {out.shape} at t = {float(t):.6g}, expected {size} values "
+                           "(as at the start)")
+    return out
+
+
+class _Model:
+    """The system as one switching function ``y = g(t, x)`` and a field affine in ``λ``.
+
+    Every evaluation goes through :func:`_guarded`: a user function that raises or changes shape mid-run is a
+    ProblemError naming it and the time.
+    """
+
+    def __init__(self, system, n: int, t0: float = 0.0):
         self.system = system
+        self.n = n
         self.law = system.law
         self.time_dependent = bool(getattr(self.law, "is_time_dependent", False))
         # g_t by central differences unless g is known not to depend on t.
@@ -105,10 +128,19 @@ class _Model:
         from ..filippov import FilippovSystem
 
         self.sides = (system.F1, system.F2) if isinstance(system, FilippovSystem) else None
-        self._const = None if self.time_dependent else self._eval_bounds(0.0)
+        self.names = (dict(f="F2(t, x)", G="F1(t, x) − F2(t, x)", g="H(t, x)", jac_g="dH(t, x)")
+                      if self.sides is not None else
+                      dict(f="f(t, x)", G="G(t, x)", g="g(t, x)", jac_g="jac_g(t, x)"))
+        first = self._eval_bounds(t0)  # a law the method cannot run is refused here, not mid-run
+        self._const = None if self.time_dependent else first
 
     def _eval_bounds(self, t: float) -> tuple[float, float, float, float]:
-        arr = self.system.law_arrays(1, t)
+        try:
+            arr = self.system.law_arrays(1, t)
+        except ProblemError:
+            raise
+        except Exception as exc:
+            raise ProblemError(f"the law's bounds raised {type(exc).__name__} at t = {float(t):.6g}: {exc}") from exc
         if arr.sign[0] > 0:
             raise ProblemError(
                 "the event-driven reference supports relay-type laws (Relay, Sign, Stiction); "
@@ -124,15 +156,20 @@ class _Model:
         return self._const if self._const is not None else self._eval_bounds(t)
 
     def y(self, t, x) -> float:
-        return float(np.asarray(self.system.g_at(t, x), dtype=float).reshape(-1)[0])
+        return float(_guarded(self.names["g"], self.system.g_at, t, x, size=1).reshape(-1)[0])
 
     def grad(self, t, x) -> np.ndarray:
-        return np.asarray(self.system.jac_g_at(t, x), dtype=float).reshape(-1)
+        return _guarded(self.names["jac_g"], self.system.jac_g_at, t, x, size=self.n).reshape(-1)
+
+    def f(self, t, x) -> np.ndarray:
+        return _guarded(self.names["f"], self.system.f_at, t, x, size=self.n).reshape(-1)
+
+    def G(self, t, x) -> np.ndarray:
+        return _guarded(self.names["G"], self.system.G_at, t, x, size=self.n).reshape(-1)
 
     def parts(self, t, x):
         """``f, G (as a vector), ∇g, a = g_t + ∇g·f, b = ∇g·G``."""
-        f = np.asarray(self.system.f_at(t, x), dtype=float)
-        G = np.asarray(self.system.G_at(t, x), dtype=float).reshape(-1)
+        f, G = self.f(t, x), self.G(t, x)
         dg = self.grad(t, x)
         a, b = float(dg @ f), float(dg @ G)
         if self.has_g_t:
@@ -156,10 +193,10 @@ class _Model:
     def field(self, mode: int, t, x, drift: float) -> np.ndarray:
         if mode != MODE_INTERIOR:
             if self.sides is not None:
-                return np.asarray(self.sides[0 if mode == MODE_UPPER else 1](t, x), dtype=float)
+                side = 0 if mode == MODE_UPPER else 1
+                return _guarded(f"F{side + 1}(t, x)", self.sides[side], t, x, size=self.n).reshape(-1)
             lb, ub, _, _ = self.bounds(t)
-            G = np.asarray(self.system.G_at(t, x), dtype=float).reshape(-1)
-            return np.asarray(self.system.f_at(t, x), dtype=float) + G * (ub if mode == MODE_UPPER else lb)
+            return self.f(t, x) + self.G(t, x) * (ub if mode == MODE_UPPER else lb)
         f, G, dg, a, b = self.parts(t, x)
         out = f + G * (-a / b)
         if drift:
@@ -276,6 +313,8 @@ class _Runner:
         self.jumps: list[float] = []
         self.n_steps = 0
         self.nfev = 0
+        #: the end of the last completed integrator step: (time, steps taken by then); a failure rolls back to it
+        self.done: tuple[float, int] = (self.t0, 0)
         self._short = 0
         self.log = log  #: the user events (an EventLog)
         self.args = getattr(model.system, "args", None)
@@ -370,6 +409,8 @@ class _Runner:
         e_old = self._values(evs, tl(t_a), x_a)
         self.points.append((t_a, x_a.copy(), mode, clamp))
         arc_start, jump_end = t_a, None
+        kept = (len(self.points), len(self.seg_start))  # what the last completed step left
+        self.done = (t_a, self.n_steps)
         try:
             while True:
                 if solver.status == "finished":
@@ -422,12 +463,29 @@ class _Runner:
                 self._sample(t_old, t_new, state, mode, clamp)
                 self.points.append((t_new, x_new if mode != MODE_INTERIOR else state(t_new), mode, clamp))
                 e_old = e_new
+                kept, self.done = (len(self.points), len(self.seg_start)), (t_new, self.n_steps)
+        except Exception:
+            self._roll_back(kept, arc_start, mode, clamp)
+            raise
         finally:
             self.nfev += solver.nfev
         if reason == "end" and jump_end is not None:
             self.jumps.append(jump_end)
         self.arcs.append(Arc(arc_start, t, mode, clamp))
+        self.done = (t, self.n_steps)
         return t, x, reason, clamp
+
+    def _roll_back(self, kept, arc_start, mode, clamp):
+        """Keep the arc that stopped inside a step (integrator failure, model error) up to its last completed step.
+
+        The partial result is then the solution up to there: its points and its dense output.
+        """
+        n_points, n_seg = kept
+        del self.points[n_points:]
+        del self.seg_start[n_seg:], self.seg_interp[n_seg:]
+        t_done = self.done[0]
+        if t_done > arc_start:  # at least one step of this arc completed (else only its start point is kept)
+            self.arcs.append(Arc(arc_start, t_done, mode, clamp))
 
     def _segment(self, t_lo, interp):
         self.seg_start.append(t_lo)
@@ -629,7 +687,14 @@ def simulate_event(
         (a success) and a message naming it.
     throw : bool
         Raise :class:`~nonsmooth.SolverError` when the run stops early (Zeno,
-        repelling surface, integrator failure); ``False`` returns the partial result.
+        repelling surface, degenerate tangency, integrator failure), and the model's
+        own :class:`~nonsmooth.ProblemError` when one of its functions (``f``, ``G``,
+        ``g``, ``jac_g``, a law bound, a user event) raises or changes shape mid-run
+        (default). ``False`` returns the partial result instead: ``success=False``,
+        the status (``"model_error"`` for the model's exception, the message naming
+        the function, the integrator step and the time) and the solution up to the
+        last completed integrator step (saved points, ``t_eval`` times and dense
+        output all end there).
 
     Returns
     -------
@@ -690,7 +755,7 @@ def simulate_event(
     t_eval = check_t_eval(t_eval, (t0, t1))
 
     log = EventLog(normalise_events(events), n)
-    model = _Model(system)
+    model = _Model(system, n, t0)
     runner = _Runner(model, (t0, t1), rtol, atol, integrator, max_step, drift_rate, bps,
                      int(max_events), zeno_interval, int(zeno_count), log,
                      None if t_eval is not None else (t1 - t0) / DEFAULT_POINTS)
@@ -699,24 +764,40 @@ def simulate_event(
         runner.run(x0)
     except _Stop as stop:
         status, message = RunStatus(stop.status), stop.message
+    except ProblemError as exc:  # a model, law-bound or event function raised (or returned NaN) during the run
+        if throw:
+            raise
+        t_done, k_done = runner.done
+        status = RunStatus.MODEL_ERROR
+        message = f"after integrator step {k_done} (t = {t_done:.12g}, where the result ends): {exc}"
     if log.stopped_by is not None:
         status, message = RunStatus.TERMINATED, log.stop_message()
     wall = time.perf_counter() - wall
     if status not in (RunStatus.SUCCESS, RunStatus.TERMINATED) and throw:
         raise SolverError(f"event-driven simulation stopped ({status}): {message} "
                           "(pass throw=False for the partial result)")
+    if not runner.points:  # stopped deciding the first mode at t0: the result is the initial point
+        y0 = model.y(t0, x0)
+        runner.points.append((t0, x0.copy(), MODE_UPPER if y0 > 0 else MODE_LOWER if y0 < 0 else MODE_INTERIOR, None))
     return _result(model, runner, x0, t_eval, status, message, wall)
 
 
 def _result(model, runner, x0, t_eval, status, message, wall) -> SimulationResult:
     sol = EventSolution(model, runner.seg_start, runner.seg_interp, runner.arcs) if runner.arcs else None
-    if t_eval is not None:
-        t = t_eval if sol is None else t_eval[t_eval <= sol.t_max]
-        x = sol(t) if sol is not None and t.size else np.empty((0, x0.size))
-        mode = sol.mode(t) if sol is not None and t.size else np.empty(0, dtype=np.int8)
-        lam = sol.lam(t) if sol is not None and t.size else np.empty(0)
+    if t_eval is not None and sol is None:  # stopped before the first step: the requested times at t0 only
+        t0, x_start, mode0, _ = runner.points[0]
+        t = t_eval[t_eval <= t0]
+        x = np.repeat(x_start[None, :], t.size, axis=0)
+        mode = np.full(t.size, mode0, dtype=np.int8)
+        tls = list(t)
+        lam = np.array([model.lam(mode0, tl, x_start) for tl in tls])
+    elif t_eval is not None:
+        t = t_eval[t_eval <= sol.t_max]
+        x = sol(t) if t.size else np.empty((0, x0.size))
+        mode = sol.mode(t) if t.size else np.empty(0, dtype=np.int8)
+        lam = sol.lam(t) if t.size else np.empty(0)
         tls = [min(ti, runner.arcs[i].law_time_max) if runner.arcs[i].law_time_max is not None else ti
-               for ti, i in zip(t, sol._arc_index(t))] if sol is not None and t.size else []
+               for ti, i in zip(t, sol._arc_index(t))] if t.size else []
     else:
         pts = runner.points
         t = np.array([p[0] for p in pts])

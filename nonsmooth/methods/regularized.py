@@ -33,7 +33,7 @@ import time
 import numpy as np
 
 from .._validate import positive
-from ..errors import ProblemError
+from ..errors import ProblemError, SolverError
 from ..events import EventLog, evaluate, normalise_events
 from ..results import MODE_INTERIOR, MODE_LOWER, MODE_UPPER, RunStatus, SimulationResult
 
@@ -49,16 +49,6 @@ class TimeFirst:
 
     def __call__(self, t):
         return np.asarray(self.ode_solution(np.asarray(t, dtype=float))).T
-
-
-def _ivp_event(spec, args):
-    """An :class:`~nonsmooth.events.EventSpec` as solve_ivp's event function (checked values, same attributes)."""
-    def fn(t, x):
-        return evaluate(spec, t, x, args)
-
-    fn.terminal = spec.terminal if spec.terminal > 0 else False
-    fn.direction = spec.direction
-    return fn
 
 
 def law_mode_and_residual(system, m: int, t: np.ndarray, y: np.ndarray, lam: np.ndarray):
@@ -82,8 +72,31 @@ def law_mode_and_residual(system, m: int, t: np.ndarray, y: np.ndarray, lam: np.
     return mode.astype(np.int8), residual.max(axis=1, initial=0.0)
 
 
+#: Sub-intervals of every accepted step on which the user events are checked (as in the event-driven method).
+SUBSTEPS = 4
+
+
+def _guarded_rhs(system, phi, args, n: int):
+    """``x' = f + G φ_ε(g, t)``; an exception inside it, or a field of another size, is a ProblemError naming it."""
+    def rhs(t, x):
+        try:
+            y = np.atleast_1d(system.g_at(t, x))
+            out = np.asarray(system.f_at(t, x) + system.G_at(t, x) @ phi(y, t, args), dtype=float)
+        except ProblemError:  # a model function, already named (f, G or g, and the time)
+            raise
+        except Exception as exc:  # an input a(t), e(t) or a bound of the law
+            raise ProblemError(f"the regularized field f + G φ_ε(g) (its inputs or the law's bounds) raised "
+                               f"{type(exc).__name__} at t = {float(t):.6g}: {exc}") from exc
+        if out.size != n:
+            raise ProblemError(f"the regularized field f + G φ_ε(g) has shape {out.shape} at t = {float(t):.6g}, "
+                               f"expected ({n},) (a model function changed its shape)")
+        return out.reshape(n)
+
+    return rhs
+
+
 def simulate_regularized(system, x0, t_span, *, eps: float, rtol: float, atol: float, solver: str = "Radau",
-                         t_eval=None, max_step: float = np.inf, events=None) -> SimulationResult:
+                         t_eval=None, max_step: float = np.inf, events=None, throw: bool = True) -> SimulationResult:
     """Integrate the ``ε``-regularized system.
 
     Parameters
@@ -94,33 +107,44 @@ def simulate_regularized(system, x0, t_span, *, eps: float, rtol: float, atol: f
     rtol, atol : float
         Tolerances of the scipy integrator (required: no silent defaults).
     solver : {"Radau", "BDF", "LSODA"}
-        A stiff ``scipy.integrate.solve_ivp`` method.
+        A stiff scipy integrator (``scipy.integrate.Radau``, ... : what ``solve_ivp(method=...)`` names),
+        stepped here so that a failure keeps the steps before it.
     t_eval : array_like, optional
         Output times (sorted, inside ``t_span``; default: the integrator's own steps).
     max_step : float
-        Passed to ``solve_ivp``.
+        Largest integrator step.
     events : callable or sequence of callables, optional
-        User events (:mod:`nonsmooth.events`), handed to ``solve_ivp(events=...)``:
-        located on the integrator's dense output. A terminal one ends the run at
-        its time with status ``"terminated"`` (a success) and a message naming it.
+        User events (:mod:`nonsmooth.events`, solve_ivp's contract): their signs are checked on every
+        accepted step (on ``SUBSTEPS`` parts of it) and each is located by Brent's method on the
+        integrator's dense output. A terminal one ends the run at its time with status ``"terminated"``
+        (a success) and a message naming it.
+    throw : bool
+        Raise :class:`~nonsmooth.SolverError` when the integrator fails (status ``"integration_failed"``),
+        and the model's own :class:`~nonsmooth.ProblemError` when one of its functions raises or changes
+        shape mid-run (default); ``False`` returns the partial result up to the last accepted step,
+        ``success=False``, with status ``"integration_failed"`` or ``"model_error"`` and a message naming
+        the function and the time.
 
     Returns
     -------
     SimulationResult
         ``mode`` and ``residual`` judged by the set-valued law (module docstring);
         ``t_events``/``x_events`` the user events; ``extras["dense"]`` scipy's dense
-        output, time-first (what ``res.sol(t)`` evaluates); ``extras`` also has
+        output (an ``OdeSolution``), time-first (what ``res.sol(t)`` evaluates); ``extras`` also has
         ``eps``, ``nfev``, ``njev``, ``nlu``.
     """
-    from scipy.integrate import solve_ivp
+    import scipy.integrate as si
 
     from . import check_t_eval
 
     eps, rtol, atol = positive(eps, "eps"), positive(rtol, "rtol"), positive(atol, "atol")
     if solver not in STIFF_METHODS:
         raise ProblemError(f"solver must be one of {STIFF_METHODS} (the regularized system is stiff), got {solver!r}")
+    if throw not in (True, False):
+        raise ProblemError(f"throw must be True or False, got {throw!r}")
     if not hasattr(system, "dimensions"):
         raise ProblemError(f"system must be a LinearSystem or NonlinearSystem, got {type(system).__name__}")
+    x0 = np.asarray(x0, dtype=float)
     n, m = system.dimensions(x0)
     if np.any(system.D_matrix(m) != 0):
         raise ProblemError("the regularized method needs D = 0 (y must not depend on λ)")
@@ -129,36 +153,63 @@ def simulate_regularized(system, x0, t_span, *, eps: float, rtol: float, atol: f
     specs = normalise_events(events)
     args = getattr(system, "args", None)
     phi = system.law.regularized(eps)
-
-    def rhs(t, x):
-        y = np.atleast_1d(system.g_at(t, x))
-        return system.f_at(t, x) + system.G_at(t, x) @ phi(y, t, args)
+    rhs = _guarded_rhs(system, phi, args, n)
+    log = EventLog(specs, n)
+    t0, t1 = float(t_span[0]), float(t_span[1])
 
     wall = time.perf_counter()
-    sol = solve_ivp(rhs, t_span, x0, method=solver, rtol=rtol, atol=atol, t_eval=t_eval, max_step=max_step,
-                    dense_output=True, events=[_ivp_event(s, args) for s in specs] or None)
+    ts, xs, interpolants = [t0], [x0.copy()], []
+    status, message, integ = RunStatus.SUCCESS, "", None
+    try:
+        g = [evaluate(spec, t0, x0, args) for spec in specs]
+        integ = getattr(si, solver)(rhs, t0, x0, t1, rtol=rtol, atol=atol, max_step=max_step)
+        while integ.status == "running":
+            msg = integ.step()
+            if integ.status == "failed":
+                status = RunStatus.INTEGRATION_FAILED
+                message = f"scipy {solver} failed after step {len(ts) - 1} (t = {ts[-1]:.12g}): {msg}"
+                break
+            t_new, dense = float(integ.t), integ.dense_output()
+            t_stop = None
+            if log:
+                t_stop, g = log.check(ts[-1], t_new, g, dense, args, SUBSTEPS)
+            if t_stop is not None:  # a terminal user event: the run ends at its time
+                status, message = RunStatus.TERMINATED, log.stop_message()
+                if t_stop > ts[-1]:
+                    interpolants.append(dense)
+                    ts.append(float(t_stop))
+                    xs.append(np.asarray(dense(t_stop), dtype=float))
+                break
+            interpolants.append(dense)
+            ts.append(t_new)
+            xs.append(integ.y.copy())
+    except ProblemError as exc:  # a model, law-bound or event function raised (or changed shape) mid-run
+        if throw:
+            raise
+        status = RunStatus.MODEL_ERROR
+        message = f"after integrator step {len(ts) - 1} (t = {ts[-1]:.12g}, where the result ends): {exc}"
     wall = time.perf_counter() - wall
-    x = sol.y.T
-    N = sol.t.size
-    y = np.array([np.atleast_1d(system.g_at(t, xi)) for t, xi in zip(sol.t, x)]).reshape(N, m)
-    lam = np.array([phi(yi, t, args) for t, yi in zip(sol.t, y)]).reshape(N, m)
-    mode, residual = law_mode_and_residual(system, m, sol.t, y, lam)
-    log = EventLog(specs, n)
-    for i in range(len(specs)):
-        for te, xe in zip(sol.t_events[i], sol.y_events[i]):
-            log.record(i, te, xe)
-    if sol.status == 1:
-        status, message = RunStatus.TERMINATED, log.stop_message()
-    elif sol.status == 0:
-        status, message = RunStatus.SUCCESS, ""
+    if status not in (RunStatus.SUCCESS, RunStatus.TERMINATED) and throw:
+        raise SolverError(f"regularized simulation stopped ({status}): {message} "
+                          "(pass throw=False for the partial result)")
+
+    ode_solution = si.OdeSolution(np.array(ts), interpolants) if interpolants else None
+    if t_eval is None:
+        t, x = np.array(ts), np.array(xs).reshape(len(ts), n)
     else:
-        status, message = RunStatus.INTEGRATION_FAILED, f"scipy {solver}: {sol.message}"
+        t = t_eval[t_eval <= ts[-1]]
+        x = (np.asarray(ode_solution(t)).T.reshape(t.size, n) if ode_solution is not None and t.size
+             else np.repeat(x0[None, :], t.size, axis=0))
+    N = t.size
+    y = np.array([np.atleast_1d(system.g_at(ti, xi)) for ti, xi in zip(t, x)]).reshape(N, m)
+    lam = np.array([phi(yi, ti, args) for ti, yi in zip(t, y)]).reshape(N, m)
+    mode, residual = law_mode_and_residual(system, m, t, y, lam)
+    counts = {k: int(getattr(integ, k, 0)) if integ is not None else 0 for k in ("nfev", "njev", "nlu")}
     return SimulationResult(
-        t=sol.t, x=x, lam=lam, y=y, mode=mode, residual=residual, iterations=np.zeros(N, np.int64),
-        newton_iterations=np.zeros(N, np.int64), ambiguous=np.zeros(N, bool), success=sol.status >= 0,
+        t=t, x=x, lam=lam, y=y, mode=mode, residual=residual, iterations=np.zeros(N, np.int64),
+        newton_iterations=np.zeros(N, np.int64), ambiguous=np.zeros(N, bool),
+        success=status in (RunStatus.SUCCESS, RunStatus.TERMINATED),
         status=status, message=message, method="regularized", backend=f"scipy:{solver}",
-        n_steps=len(sol.sol.ts) - 1 if sol.sol is not None else max(N - 1, 0),
-        wall_time=wall, t_events=log.t_events(), x_events=log.x_events(),
-        extras={"eps": eps, "nfev": sol.nfev, "njev": sol.njev, "nlu": sol.nlu,
-                "dense": TimeFirst(sol.sol) if sol.sol is not None else None},
+        n_steps=len(ts) - 1, wall_time=wall, t_events=log.t_events(), x_events=log.x_events(),
+        extras={"eps": eps, **counts, "dense": TimeFirst(ode_solution) if ode_solution is not None else None},
     )
