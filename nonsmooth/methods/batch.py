@@ -365,7 +365,7 @@ def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: f
         COUNTERS[:, core.COUNT_POS] = 1
     CODES, STEPS = np.zeros(N, dtype=np.int64), np.zeros(N, dtype=np.int64)
     args = (core_grid, opts, datas, P, tabs, timed_bounds, CHUNK, X, LAM, MODE, COUNTERS, SUMM, idx, OX, OLAM, OY,
-            OMODE, ORES, OITER, ONEWT, OAMB, CODES, STEPS)
+            OMODE, ORES, OITER, ONEWT, OAMB, CODES, STEPS, core.no_events(n))
     compile_time += core.warm_up(spec.batch, *args)
     _run_with_threads(spec.batch, args, workers)
     wall = time.perf_counter() - wall

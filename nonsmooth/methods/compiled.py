@@ -103,6 +103,8 @@ HAS_ARGS = LINEAR = CONSTANT_G = False
 #: Whether the specialised loop is for ``m = 1`` (a compile-time constant: the other branch of the one-step
 #: solve is pruned before typing, which halves the compile of a loop).
 SCALAR_STEP = False
+#: Whether the specialised loop has user events (a compile-time constant, as ``SCALAR_STEP``).
+HAS_EVENTS = False
 
 
 # -- the skeleton ------------------------------------------------------------------------------------
@@ -167,7 +169,6 @@ def run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
     t0, h, t1, n_steps = grid
     S = idx.shape[0]
     rows = lbs.shape[0]
-    with_events = ev.old.shape[0] > 0
     for k in range(k0, k1):
         tk = t0 + k * h
         tk1 = t1 if k == n_steps - 1 else t0 + (k + 1) * h
@@ -228,9 +229,11 @@ def run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
         if not LINEAR:
             if max_newton == 1 and not ONCE_HOLDS(tk1, hk, x, xi, lam_i, explicit, p, data, theta, newton_tol):
                 return LINEARISATION, k
-        events = CHECK_EVENTS(k, tk1, x, xi, p, ev) if with_events else 0
-        if events < 0:
-            return NONFINITE_EVENT, k
+        events = 0
+        if HAS_EVENTS:  # a compile-time constant: without events the check is not even compiled
+            events = CHECK_EVENTS(k, tk1, x, xi, p, ev)
+            if events < 0:
+                return NONFINITE_EVENT, k
         for i in range(n):
             x[i] = xi[i]
         switched = False
@@ -380,8 +383,7 @@ def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
     t0, h, t1, n_steps = grid
     n = x.shape[0]
     xf = np.empty(n)
-    with_events = ev.old.shape[0] > 0
-    x_old = np.empty(n if with_events else 0)
+    x_old = np.empty(n if HAS_EVENTS else 0)
     s = data.sign[0]
     M_main, M_last = data.Ms[0, 0], data.Msl[0, 0]
     C, e0, d0 = data.C, data.e[0], data.D[0, 0]
@@ -429,7 +431,7 @@ def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
             code, step = RESIDUAL, k
             break
         xmax = 0.0
-        if with_events:
+        if HAS_EVENTS:
             for i in range(n):
                 x_old[i] = x[i]
         for i in range(n):
@@ -439,10 +441,12 @@ def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
             code, step = NONFINITE_STATE, k
             break
         tk1 = t1 if k == n_steps - 1 else t0 + (k + 1) * h
-        events = CHECK_EVENTS(k, tk1, x_old, x, p, ev) if with_events else 0
-        if events < 0:
-            code, step = NONFINITE_EVENT, k
-            break
+        events = 0
+        if HAS_EVENTS:
+            events = CHECK_EVENTS(k, tk1, x_old, x, p, ev)
+            if events < 0:
+                code, step = NONFINITE_EVENT, k
+                break
         summarise(tk1, x, md != mode and k > 0, md == MODE_INTERIOR, summ)
         lam, mode = z, md
         if pos < S and idx[pos] == k + 1:
@@ -651,8 +655,7 @@ def _no_bounds(times, p, lb, ub):
 # -- batches: the same loop, mapped over members -------------------------------------------------------
 
 
-@numba.njit(cache=True)
-def no_events(n):
+def no_events(n: int) -> "EventState":
     """An :data:`EventState` with no event functions (the loops then skip the event check)."""
     return EventState(np.empty(0), np.empty(0), np.empty(0), np.empty(0, dtype=np.bool_), np.zeros(1, dtype=np.int64),
                       np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64), np.empty(0), np.empty(0),
@@ -683,8 +686,10 @@ def nonlinear_data_of(datas, member):
 
 
 def run_batch(grid, opts, datas, P, tabs, timed_bounds, chunk, X, LAM, MODE, COUNTERS, SUMM, rec_idx, OX, OLAM,
-              OY, OMODE, ORES, OITER, ONEWT, OAMB, CODES, STEPS):
+              OY, OMODE, ORES, OITER, ONEWT, OAMB, CODES, STEPS, ev):
     """:func:`run` for every member ``i`` (a ``prange``): its own state, parameters, tables and records.
+
+    ``ev`` is :func:`no_events` (members have no user events; shared, never written).
 
     ``tabs`` holds the members' tables stacked on a leading axis (length 1 when shared). With
     ``timed_bounds`` the law's numba bounds are tabulated per member, ``chunk`` steps at a time, with
@@ -700,7 +705,6 @@ def run_batch(grid, opts, datas, P, tabs, timed_bounds, chunk, X, LAM, MODE, COU
         wa = i if tabs.a.shape[0] > 1 else np.int64(0)
         data = DATA_OF(datas, i)
         carry = Carry(X[i], LAM[i], MODE[i], COUNTERS[i])
-        ev = no_events(X.shape[1])
         rec = Record(rec_idx, OX[i], OLAM[i], OY[i], OMODE[i], ORES[i], OITER[i], ONEWT[i], OAMB[i])
         code, step = OK, n_steps
         if timed_bounds:
@@ -816,7 +820,8 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
     cache = all(k[2] for k in keys)
     g = dict(globals())
     g.update(fns)
-    g.update(HAS_ARGS=has_args, CONSTANT_G=constant_G, LINEAR=kind != "nonlinear", SCALAR_STEP=scalar)
+    g.update(HAS_ARGS=has_args, CONSTANT_G=constant_G, LINEAR=kind != "nonlinear", SCALAR_STEP=scalar,
+             HAS_EVENTS=len(events) > 0)
     if kind == "lti_scalar":
         plan = []
     elif kind == "lti":
@@ -840,7 +845,7 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
         chain = _bind(events_link, {**g, "EVENT_HEAD": fns[f"EVENT_{i:03d}"], "EVENT_TAIL": chain},
                       f"events_{i:03d}", tag, cache)
     g["EVENTS"] = chain
-    g["CHECK_EVENTS"] = _bind(check_events, g, "check_events", tag, cache, inline=True)
+    g["CHECK_EVENTS"] = _bind(check_events, g, "check_events", tag, cache)
     loop = _bind(lti_scalar_run if kind == "lti_scalar" else run, g, "run", tag, cache)
     tabulate = _bind(tabulate_bounds, g, "tabulate_bounds", tag, cache) if bounds else None
     g.update(RUN=loop, TABULATE=tabulate if tabulate is not None else _no_bounds)
