@@ -107,6 +107,8 @@ def fits_in_memory(nbytes: int, what: str, hint: str) -> None:
 
     A run that the kernel would kill later is an error now.
     """
+    if nbytes < 1 << 26:  # 64 MiB: not worth reading /proc at every call
+        return
     free = available_memory()
     if free is not None and nbytes > free // 2:
         raise ProblemError(f"{what} would need {nbytes / 2**30:.3g} GiB, more than half the memory available "

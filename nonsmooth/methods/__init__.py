@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import importlib
 import inspect
 from typing import Any
@@ -103,9 +104,15 @@ def simulate(system, x0=None, t_span=None, *, method: str = "timestepping", **op
 _MODULES = {"timestepping": "timestepping", "event": "event", "regularized": "regularized"}
 
 
+@functools.lru_cache(maxsize=None)
+def _parameters(target):
+    """``inspect.signature(target).parameters`` of a method's entry point (read once: it costs ~0.1 ms)."""
+    return inspect.signature(target).parameters
+
+
 def _check_options(method: str, target, options: dict) -> None:
     """Misspelt or missing options are errors naming the valid ones (not TypeErrors from deep inside)."""
-    params = inspect.signature(target).parameters
+    params = _parameters(target)
     valid = [p for p, v in params.items() if v.kind is v.KEYWORD_ONLY]
     unknown = sorted(set(options) - set(valid))
     if unknown:
@@ -149,7 +156,7 @@ def run_metadata(method: str, target, options: dict, system, x0, t_span, problem
     from .. import __version__
     from ..events import normalise_events
 
-    params = inspect.signature(target).parameters
+    params = _parameters(target)
     used = {}
     for name, par in params.items():
         if par.kind is not par.KEYWORD_ONLY or name == "events":

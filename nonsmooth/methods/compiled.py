@@ -747,6 +747,20 @@ _INLINE = ("BEGIN", "LINEARISE", "OUTPUT")
 compile_time = 0.0
 
 
+_OWN_DIGEST: list = []
+
+
+def _own_sources_digest() -> bytes:
+    """The hash of :data:`_OWN_SOURCES`, read once per process (as numba reads this module once)."""
+    if not _OWN_DIGEST:
+        h = hashlib.sha256()
+        for path in _OWN_SOURCES:
+            with open(path, "rb") as fh:
+                h.update(fh.read())
+        _OWN_DIGEST.append(h.digest())
+    return _OWN_DIGEST[0]
+
+
 def _source_key(fn) -> tuple[str, bool]:
     """(text identifying ``fn``'s code, whether it can key a cache): its whole source file when it has one."""
     py = getattr(fn, "py_func", fn)
@@ -806,14 +820,9 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
     slots = {**user, **bounds, **{f"EVENT_{i:03d}": fn for i, fn in enumerate(events)}}
     fns = {name: _as_numba(fn, name.removeprefix("USER_").lower()) for name, fn in slots.items()}
     keys = [(name, *_source_key(fn)) for name, fn in sorted(fns.items())]
-    own = []
-    for path in _OWN_SOURCES:
-        with open(path, "rb") as fh:
-            own.append(fh.read())
     scalar = scalar or kind == "lti_scalar"
     h = hashlib.sha256(repr((kind, has_args, constant_G, scalar, numba.__version__, [k[:2] for k in keys])).encode())
-    for blob in own:
-        h.update(blob)
+    h.update(_own_sources_digest())
     tag = h.hexdigest()[:20]
     if tag in _SPECIALISED:
         return _SPECIALISED[tag]

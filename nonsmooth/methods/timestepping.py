@@ -48,6 +48,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -448,6 +449,9 @@ def compiled_events(specs, system, t0: float, x0: np.ndarray) -> tuple[tuple, st
     return tuple(out), ""
 
 
+_UNIQUENESS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
 def lti_uniqueness(system, grid: Grid, theta: float, m: int) -> tuple[bool | None, str]:
     """Whether an LTI system's step problems have one solution for every ``q``, and why not the compiled loop.
 
@@ -460,16 +464,21 @@ def lti_uniqueness(system, grid: Grid, theta: float, m: int) -> tuple[bool | Non
     from ..onestep import is_p_matrix
 
     sign = np.asarray(system.law_arrays(m, grid.t0).sign, dtype=float)
-    steps = {grid.h, grid.h_last}
-    verdicts = []
-    for h in steps:
-        M = sign[:, None] * stepping.LTIStep.build(system, h, theta).W
-        p = is_p_matrix(M)
-        if p is not True and float(np.min(np.linalg.eigvalsh(M + M.T))) < -1e-12 * max(1.0, float(np.abs(M).max())):
-            return p, (f"the step matrix diag(s) W (h = {h:g}) is neither a P-matrix nor monotone: a step may have "
-                       f"several solutions, which the numpy loop's enumeration orders by the mode policy")
-        verdicts.append(p)
-    return (True if all(v is True for v in verdicts) else None), ""
+    known = _UNIQUENESS.setdefault(system, {})  # per system object: a sweep of runs pays the test once
+    key = (grid.h, grid.h_last, theta, sign.tobytes())
+    if key not in known:
+        verdict = (True, "")
+        for h in {grid.h, grid.h_last}:
+            M = sign[:, None] * stepping.LTIStep.build(system, h, theta).W
+            p = is_p_matrix(M)
+            if p is not True and float(np.min(np.linalg.eigvalsh(M + M.T))) < -1e-12 * max(1.0, float(np.abs(M).max())):
+                verdict = (p, f"the step matrix diag(s) W (h = {h:g}) is neither a P-matrix nor monotone: a step may "
+                              f"have several solutions, which the numpy loop's enumeration orders by the mode policy")
+                break
+            if p is not True:
+                verdict = (None, "")
+        known[key] = verdict
+    return known[key]
 
 
 def step_data(system, grid: Grid, theta: float, sign: np.ndarray, m: int):
