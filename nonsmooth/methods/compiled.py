@@ -394,27 +394,35 @@ def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
     pos = counters[COUNT_POS]
     rows = lbs.shape[0]
     lb, ub, slb, sub = lbs[0, 0], ubs[0, 0], slbs[0, 0], subs[0, 0]
+    # The main and the last step's matrices stacked (index 0 / 1): choosing one by an index, not by
+    # rebinding an array variable, keeps the reference counting out of the step (~10 ns of ~40).
+    PP = np.empty((2, n, n))
+    SS = np.empty((2, n, n))
+    CB = np.empty((2, n, 2))
+    for i in range(n):
+        for j in range(n):
+            PP[0, i, j], PP[1, i, j] = data.P[i, j], data.Pl[i, j]
+            SS[0, i, j], SS[1, i, j] = data.Sh[i, j], data.Shl[i, j]
+        CB[0, i, 0], CB[1, i, 0] = data.c0[i], data.c0l[i]
+        CB[0, i, 1], CB[1, i, 1] = data.Bh[i, 0], data.Bhl[i, 0]
     code, step = OK, k1
     for k in range(k0, k1):
         r = k - k0
         if rows > 1:
             lb, ub, slb, sub = lbs[r, 0], ubs[r, 0], slbs[r, 0], subs[r, 0]
         last = k == n_steps - 1
-        P = data.Pl if last else data.P
-        cc = data.c0l if last else data.c0
-        BB = data.Bhl if last else data.Bh
+        w = 1 if last else 0
         Ms = M_last if last else M_main
         q = te[r, 0] if timed_e else e0
         for i in range(n):
             acc = 0.0
             if timed_a:
-                Sh = data.Shl if last else data.Sh
                 for j in range(n):
-                    acc += Sh[i, j] * (theta * ta[r + 1, j] + (1.0 - theta) * ta[r, j])
+                    acc += SS[w, i, j] * (theta * ta[r + 1, j] + (1.0 - theta) * ta[r, j])
             else:
-                acc = cc[i]
+                acc = CB[w, i, 0]
             for j in range(n):
-                acc += P[i, j] * x[j]
+                acc += PP[w, i, j] * x[j]
             xf[i] = acc
             q += C[0, i] * acc
         qs = s * q
@@ -435,7 +443,7 @@ def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
             for i in range(n):
                 x_old[i] = x[i]
         for i in range(n):
-            x[i] = xf[i] + BB[i, 0] * z
+            x[i] = xf[i] + CB[w, i, 1] * z
             xmax = max(xmax, abs(x[i]))
         if not np.isfinite(xmax):
             code, step = NONFINITE_STATE, k

@@ -107,7 +107,11 @@ class Grid:
 
     def time(self, k) -> np.ndarray | float:
         k = np.asarray(k)
-        return np.where(k >= self.n_steps, self.t1, self.t0 + k * self.h)
+        if k.ndim == 0:
+            return self.t1 if k >= self.n_steps else self.t0 + float(k) * self.h
+        t = self.t0 + k * self.h
+        t[k >= self.n_steps] = self.t1
+        return t
 
     @property
     def h_last(self) -> float:
@@ -153,9 +157,10 @@ class Recorder:
     def __init__(self, idx: np.ndarray, n: int, m: int):
         S = idx.size
         self.idx = idx
-        self.x = np.full((S, n), np.nan)
-        self.lam = np.full((S, m), np.nan)
-        self.y = np.full((S, m), np.nan)
+        # Only the rows before ``pos`` are ever read (both loops write them in order): no fill needed.
+        self.x = np.empty((S, n))
+        self.lam = np.empty((S, m))
+        self.y = np.empty((S, m))
         self.mode = np.zeros((S, m), dtype=np.int8)
         self.residual = np.zeros(S)
         self.iterations = np.zeros(S, dtype=np.int64)
