@@ -521,7 +521,7 @@ def _tail(tab: core.Tables, offset: int) -> core.Tables:
 
 
 def _run_compiled(system, x0, grid, opts, rec, m, events, k_end, deadline):
-    """The compiled loop over the chunks; returns ``(code, step, compile_time, stats)``.
+    """The compiled loop over the chunks; returns ``(code, step, compile_time, stats, carry)``.
 
     Calls are cut at ``k_end`` (the step cap), every :data:`TIME_SLICE` steps when a
     ``deadline`` (``time.perf_counter`` value) is set, and resumed after the event
