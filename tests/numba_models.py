@@ -96,3 +96,14 @@ def f_cube(t, x):
 @numba.njit(cache=True)
 def g_first(t, x):
     return x[:1].copy()
+
+
+@numba.njit(cache=True)
+def lb_wavy(t, p):
+    """A time-dependent friction bound ``−p[0] (1 + ½ sin t)``."""
+    return -p[0] * (1.0 + 0.5 * np.sin(t))
+
+
+@numba.njit(cache=True)
+def ub_wavy(t, p):
+    return p[0] * (1.0 + 0.5 * np.sin(t))

@@ -113,3 +113,17 @@ def test_save_and_the_command_line(tmp_path, capsys):
     assert float(rows[2].split(",")[4]) == pytest.approx(batch.x_final[1, 0], abs=1e-15)
     assert cli.main(["batch", "drill", "-p", "gamma1=0.2:0.6:2", "--out", str(out)]) == 1  # exists: no --force
     assert "--force" in capsys.readouterr().err
+
+
+def test_members_with_kernel_tabulated_bounds_and_a_timed_input_over_several_chunks():
+    # numba bounds are tabulated in the kernel chunk by chunk, the input e(t) over the whole run: past the
+    # first chunk (4096 steps) the input's rows must follow the chunk (they did not: 0.24 off at t = 20)
+    system = ns.LinearSystem(A=[[0.0, 1.0], [-1.0, -0.1]], B=[[0.0], [-1.0]], C=[[0.0, 1.0]],
+                             law=ns.Relay(numba_models.lb_wavy, numba_models.ub_wavy),
+                             e=lambda t, p: np.array([0.3 * np.cos(3.0 * t)]), args=[1.0])
+    X0 = np.array([[1.0, 0.0], [0.5, 0.2]])
+    batch = ns.simulate_batch(system, X0, (0.0, 10.0), h=1e-3)
+    assert batch.success.all()
+    for i in range(2):
+        one = ns.simulate(system, X0[i], (0.0, 10.0), h=1e-3)
+        np.testing.assert_allclose(batch.x_final[i], one.x[-1], atol=1e-12)

@@ -291,7 +291,7 @@ def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: f
         Step and θ (default: the problem's settings; ``h`` is required for a bare system).
     t_eval : array_like, optional
         Times at which every member's state is kept (``x`` of shape ``(N, S, n)``), interpolated as
-        ``simulate(save_at=...)`` does.
+        ``simulate(t_eval=...)`` does.
     summary_from : float, optional
         Summaries (min/max, switches, sliding fraction, first arrival) over ``t ≥ summary_from``
         (default: the whole run).

@@ -732,7 +732,12 @@ def run_batch(grid, opts, datas, P, tabs, timed_bounds, chunk, X, LAM, MODE, COU
                 if bad:
                     code, step = NONFINITE_MODEL, k0
                     break
-                tab = Tables(lb[:rows], ub[:rows], lb[:rows], ub[:rows], tabs.a[wa], tabs.e[wa])
+                # the inputs are tabulated over the whole run: their rows from the chunk's first step on
+                # (``run`` indexes tables from ``k0``)
+                ta = tabs.a[wa]
+                te = tabs.e[wa]
+                tab = Tables(lb[:rows], ub[:rows], lb[:rows], ub[:rows], ta[k0:] if ta.shape[0] > 0 else ta,
+                             te[k0:] if te.shape[0] > 0 else te)
                 code, step = RUN(k0, k1, grid, opts, data, P[i], tab, carry, rec, SUMM[i], ev)
                 if code != OK:
                     break
