@@ -127,3 +127,25 @@ def test_members_with_kernel_tabulated_bounds_and_a_timed_input_over_several_chu
     for i in range(2):
         one = ns.simulate(system, X0[i], (0.0, 10.0), h=1e-3)
         np.testing.assert_allclose(batch.x_final[i], one.x[-1], atol=1e-12)
+
+
+def test_settled_members_stop_early_where_simulate_says_they_rest():
+    # the drill under a load it cannot carry sticks at s = c; under a light one it creeps to its equilibrium
+    gamma1 = np.array([0.3, 1.3])
+    full = ns.simulate_batch("drill", params={"gamma1": gamma1}, h=1e-2, t_span=(0.0, 60.0))
+    early = ns.simulate_batch("drill", params={"gamma1": gamma1}, h=1e-2, t_span=(0.0, 60.0), settle_tol=1e-9,
+                              settle_from=2.0)
+    assert early.success.all() and np.all(np.isfinite(early.settled_at))
+    assert np.all(early.n_steps < full.n_steps) and np.all(early.settled_at >= 2.0)
+    for i in range(2):  # the stopped state is simulate's at that time, and already the full run's end
+        one = ns.simulate(ns.get_problem("drill", gamma1=float(gamma1[i])), h=1e-2,
+                          t_span=(0.0, float(early.settled_at[i])))
+        np.testing.assert_allclose(early.x_final[i], one.x[-1], atol=1e-12)
+        np.testing.assert_allclose(early.x_final[i], full.x_final[i], atol=1e-6)
+    assert np.all(np.isnan(full.settled_at))
+    with pytest.raises(ns.ProblemError, match="settle_tol stops members early, so it cannot be combined with t_eval"):
+        ns.simulate_batch("drill", params={"gamma1": gamma1}, h=1e-2, settle_tol=1e-9, t_eval=[0.0, 1.0])
+    with pytest.raises(ns.ProblemError, match="settle_from needs settle_tol"):
+        ns.simulate_batch("drill", params={"gamma1": gamma1}, h=1e-2, settle_from=2.0)
+    with pytest.raises(ns.ProblemError, match="settle_every must be a positive integer"):
+        ns.simulate_batch("drill", params={"gamma1": gamma1}, h=1e-2, settle_tol=1e-9, settle_every=0)

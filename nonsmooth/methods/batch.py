@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validate import check_t_span, positive, positive_int
+from .._validate import check_t_span, number_in, positive, positive_int
 from ..errors import ProblemError
 from ..onestep import DEFAULT_TOL
 from ..results import RunStatus
@@ -63,6 +63,7 @@ class BatchResult:
     first_arrival : (N,) first time a component was in its interior mode (NaN: never)
     t : (S,) the ``t_eval`` times, and ``x`` : (N, S, n) the states there (``None`` without ``t_eval``)
     params : dict of the per-member parameter arrays (``{}`` when none varied)
+    settled_at : (N,) time at which a member was stopped as settled (``settle_tol``), NaN otherwise
     wall_time, compile_time : float seconds
     extras : dict: ``problem`` (the name, for a registered problem), ``h``, ``n_steps``, ``x0`` (the (N, n)
         initial states)
@@ -86,6 +87,7 @@ class BatchResult:
     wall_time: float
     compile_time: float
     extras: dict[str, Any] = field(default_factory=dict)
+    settled_at: np.ndarray | None = None
 
     @property
     def size(self) -> int:
@@ -109,6 +111,8 @@ class BatchResult:
             arrays = {k: getattr(self, k) for k in ("x_final", "lam_final", "mode_final", "success", "n_steps", "x_min",
                                                     "x_max", "n_switches", "sliding_fraction", "first_arrival")}
             extra = {} if self.t is None else {"t": self.t, "x": self.x}
+            if self.settled_at is not None:
+                extra["settled_at"] = self.settled_at
             np.savez_compressed(path, **arrays, **extra, **params, status=self.status.astype(str),
                                 message=self.message.astype(str))
         elif path.endswith(".csv"):
@@ -273,7 +277,8 @@ def _array_key(arrays) -> bytes:
 def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: float | None = None,
                    theta: float | None = None, t_eval=None, summary_from: float | None = None,
                    workers: int | None = None, tol: float = DEFAULT_TOL, newton: str = "full",
-                   newton_tol: float = 1e-10, max_newton: int = 25) -> BatchResult:
+                   newton_tol: float = 1e-10, max_newton: int = 25, settle_tol: float | None = None,
+                   settle_from: float | None = None, settle_every: int = 256) -> BatchResult:
     """Simulate ``N`` members of one system family with the compiled time-stepping, in parallel.
 
     Parameters
@@ -299,6 +304,17 @@ def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: f
         Threads (default: every core numba sees).
     tol, newton, newton_tol, max_newton
         As for :func:`~nonsmooth.methods.timestepping.simulate_timestepping`.
+    settle_tol : float, optional
+        Stop a member once it has settled: over a segment of ``settle_every`` steps starting at
+        ``t ≥ settle_from`` its state moved by at most ``settle_tol (1 + ‖x‖∞)`` (max norm). Its
+        ``x_final`` is then the state at the segment's end, ``settled_at`` that time, and its
+        summaries cover the steps taken. For region sweeps, where most members come to rest long
+        before ``t1``. Not with ``t_eval`` (the states after the stop are not computed).
+    settle_from : float, optional
+        Earliest start of a settling segment (default ``t0``): put it after the last change of the
+        inputs (the drill's load jump at ``τ``), or a member at rest before it stops there.
+    settle_every : int
+        Steps per settling segment (default 256).
 
     Returns
     -------
@@ -318,6 +334,15 @@ def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: f
         raise ProblemError(f"newton must be one of {NEWTON_MODES}, got {newton!r}")
     tol, newton_tol = positive(tol, "tol"), positive(newton_tol, "newton_tol")
     max_newton = positive_int(max_newton, "max_newton")
+    settle_every = positive_int(settle_every, "settle_every")
+    if settle_tol is not None:
+        settle_tol = positive(settle_tol, "settle_tol")
+        if t_eval is not None:
+            raise ProblemError("settle_tol stops members early, so it cannot be combined with t_eval "
+                               "(the states after the stop are not computed)")
+    if settle_from is not None and settle_tol is None:
+        raise ProblemError("settle_from needs settle_tol (the tolerance of a settled member)")
+    settle_from = t_span[0] if settle_from is None else number_in(settle_from, "settle_from", -np.inf, np.inf)
     if h > t_span[1] - t_span[0]:
         raise ProblemError(f"h = {h} exceeds the length of t_span = {t_span}")
     N = X0.shape[0]
@@ -364,13 +389,15 @@ def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: f
         OX[:, 0] = X0
         COUNTERS[:, core.COUNT_POS] = 1
     CODES, STEPS = np.zeros(N, dtype=np.int64), np.zeros(N, dtype=np.int64)
+    SETTLED = np.full(N, np.nan)
+    settle = (float(settle_tol or 0.0), float(settle_from), int(settle_every))
     args = (core_grid, opts, datas, P, tabs, timed_bounds, CHUNK, X, LAM, MODE, COUNTERS, SUMM, idx, OX, OLAM, OY,
-            OMODE, ORES, OITER, ONEWT, OAMB, CODES, STEPS, core.no_events(n))
+            OMODE, ORES, OITER, ONEWT, OAMB, CODES, STEPS, core.no_events(n), settle, SETTLED)
     compile_time += core.warm_up(spec.batch, *args)
     _run_with_threads(spec.batch, args, workers)
     wall = time.perf_counter() - wall
     return _result(X, LAM, MODE, CODES, STEPS, SUMM, failures, grid, n, idx, save_times, OX, OLAM, OY, OMODE, ORES,
-                   OITER, ONEWT, OAMB, columns, wall, compile_time, name, X0)
+                   OITER, ONEWT, OAMB, columns, wall, compile_time, name, X0, SETTLED)
 
 
 #: Largest total size (bytes) of per-member tables of Python-callable time-dependent bounds or inputs.
@@ -425,7 +452,7 @@ def _run_with_threads(kernel, args, workers):
 
 
 def _result(X, LAM, MODE, CODES, STEPS, SUMM, failures, grid, n, idx, save_times, OX, OLAM, OY, OMODE, ORES, OITER,
-            ONEWT, OAMB, columns, wall, compile_time, name, X0) -> BatchResult:
+            ONEWT, OAMB, columns, wall, compile_time, name, X0, SETTLED) -> BatchResult:
     N = X.shape[0]
     status = np.empty(N, dtype=object)
     message = np.empty(N, dtype=object)
@@ -450,9 +477,10 @@ def _result(X, LAM, MODE, CODES, STEPS, SUMM, failures, grid, n, idx, save_times
             x[i] = fields["x"]
     return BatchResult(
         x_final=X, lam_final=LAM, mode_final=MODE, success=success, status=status, message=message,
-        n_steps=np.where(success, grid.n_steps, STEPS), x_min=SUMM[:, core.SUMM_MIN:core.SUMM_MIN + n].copy(),
+        n_steps=np.where(success & np.isnan(SETTLED), grid.n_steps, STEPS),
+        x_min=SUMM[:, core.SUMM_MIN:core.SUMM_MIN + n].copy(),
         x_max=SUMM[:, core.SUMM_MIN + n:].copy(), n_switches=SUMM[:, core.SUMM_SWITCHES].astype(np.int64),
         sliding_fraction=SUMM[:, core.SUMM_INTERIOR] / steps, first_arrival=SUMM[:, core.SUMM_ARRIVAL].copy(),
         t=t, x=x, params={k: v for k, v in columns.items()}, wall_time=wall, compile_time=compile_time,
-        extras={"problem": name, "h": grid.h, "n_steps": grid.n_steps, "x0": X0},
+        extras={"problem": name, "h": grid.h, "n_steps": grid.n_steps, "x0": X0}, settled_at=SETTLED,
     )

@@ -693,8 +693,17 @@ def nonlinear_data_of(datas, member):
     return NonlinearData(datas.G[i], datas.D[i], datas.sign[i])
 
 
+@numba.njit(cache=True)
+def tables_from(tab, offset):
+    """The rows of ``tab`` from ``offset`` on (constant one-row bounds and empty inputs unchanged)."""
+    lb, ub, slb, sub, a, e = tab
+    ob = offset if lb.shape[0] > 1 else 0
+    oa = offset if a.shape[0] > 0 else 0
+    return Tables(lb[ob:], ub[ob:], slb[ob:], sub[ob:], a[oa:], e[oa:])
+
+
 def run_batch(grid, opts, datas, P, tabs, timed_bounds, chunk, X, LAM, MODE, COUNTERS, SUMM, rec_idx, OX, OLAM,
-              OY, OMODE, ORES, OITER, ONEWT, OAMB, CODES, STEPS, ev):
+              OY, OMODE, ORES, OITER, ONEWT, OAMB, CODES, STEPS, ev, settle, SETTLED):
     """:func:`run` for every member ``i`` (a ``prange``): its own state, parameters, tables and records.
 
     ``ev`` is :func:`no_events` (members have no user events; shared, never written).
@@ -703,10 +712,17 @@ def run_batch(grid, opts, datas, P, tabs, timed_bounds, chunk, X, LAM, MODE, COU
     ``timed_bounds`` the law's numba bounds are tabulated per member, ``chunk`` steps at a time, with
     the member's parameters — as the one-trajectory driver does — so every member's arithmetic is
     that of :func:`run` on its own.
+
+    ``settle = (tol, t_from, every)``: with ``tol > 0`` a member stops at the end of a segment of
+    ``every`` steps that started at ``t ≥ t_from`` and over which its state moved by at most
+    ``tol (1 + ‖x‖∞)`` (max norm); ``SETTLED[i]`` is then that time (left NaN otherwise).
     """
     N = X.shape[0]
+    n = X.shape[1]
     m = LAM.shape[1]
     t0, h, t1, n_steps = grid
+    settle_tol, settle_from, settle_every = settle
+    seg = settle_every if settle_tol > 0.0 else n_steps
     for member in numba.prange(N):
         i = np.int64(member)
         w = i if tabs.lb.shape[0] > 1 else np.int64(0)
@@ -715,11 +731,14 @@ def run_batch(grid, opts, datas, P, tabs, timed_bounds, chunk, X, LAM, MODE, COU
         carry = Carry(X[i], LAM[i], MODE[i], COUNTERS[i])
         rec = Record(rec_idx, OX[i], OLAM[i], OY[i], OMODE[i], ORES[i], OITER[i], ONEWT[i], OAMB[i])
         code, step = OK, n_steps
-        if timed_bounds:
-            lb = np.empty((chunk, m))
-            ub = np.empty((chunk, m))
-            times = np.empty(chunk)
-            for k0 in range(0, n_steps, chunk):
+        lb = np.empty((chunk if timed_bounds else 0, m))
+        ub = np.empty((chunk if timed_bounds else 0, m))
+        times = np.empty(chunk if timed_bounds else 0)
+        x_start = np.empty(n)
+        done = False
+        k0 = 0
+        while k0 < n_steps and not done:
+            if timed_bounds:  # this chunk's bounds; the inputs (whole run) from the chunk's first step on
                 k1 = min(n_steps, k0 + chunk)
                 rows = k1 - k0
                 for k in range(rows):
@@ -732,18 +751,37 @@ def run_batch(grid, opts, datas, P, tabs, timed_bounds, chunk, X, LAM, MODE, COU
                 if bad:
                     code, step = NONFINITE_MODEL, k0
                     break
-                # the inputs are tabulated over the whole run: their rows from the chunk's first step on
-                # (``run`` indexes tables from ``k0``)
                 ta = tabs.a[wa]
                 te = tabs.e[wa]
-                tab = Tables(lb[:rows], ub[:rows], lb[:rows], ub[:rows], ta[k0:] if ta.shape[0] > 0 else ta,
-                             te[k0:] if te.shape[0] > 0 else te)
-                code, step = RUN(k0, k1, grid, opts, data, P[i], tab, carry, rec, SUMM[i], ev)
+                oa = k0 if ta.shape[0] > 0 else 0
+                tab = Tables(lb[:rows], ub[:rows], lb[:rows], ub[:rows], ta[oa:], te[oa:])
+                base = k0
+            else:
+                k1 = n_steps
+                tab = Tables(tabs.lb[w], tabs.ub[w], tabs.slb[w], tabs.sub[w], tabs.a[wa], tabs.e[wa])
+                base = 0
+            a = k0
+            while a < k1:
+                b = min(k1, a + seg)
+                for j in range(n):
+                    x_start[j] = X[i, j]
+                code, step = RUN(a, b, grid, opts, data, P[i], tables_from(tab, a - base), carry, rec, SUMM[i], ev)
                 if code != OK:
+                    done = True
                     break
-        else:
-            tab = Tables(tabs.lb[w], tabs.ub[w], tabs.slb[w], tabs.sub[w], tabs.a[wa], tabs.e[wa])
-            code, step = RUN(0, n_steps, grid, opts, data, P[i], tab, carry, rec, SUMM[i], ev)
+                if settle_tol > 0.0 and b < n_steps and t0 + a * h >= settle_from:
+                    moved = 0.0
+                    size = 0.0
+                    for j in range(n):
+                        moved = max(moved, abs(X[i, j] - x_start[j]))
+                        size = max(size, abs(X[i, j]))
+                    if moved <= settle_tol * (1.0 + size):
+                        SETTLED[i] = t0 + b * h
+                        step = b
+                        done = True
+                        break
+                a = b
+            k0 = k1
         CODES[i] = code
         STEPS[i] = step
 
