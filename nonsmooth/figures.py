@@ -394,8 +394,10 @@ def stiction_concepts(quick: bool = False):
 #: checked against a step five times finer and a run twice as long on a random sample (:func:`check_region`;
 #: the numbers are in docs/sweeps.md).
 REGIONS = {
-    "drill_safe_load": {"n": (200, 16), "h": 0.1, "t_end": 100.0},
-    "drill_safe_load_theorem": {"n": (200, 16), "h": 0.1, "t_end": 100.0},
+    # settle: members at rest after the load jump (τ ≤ 1) stop early — the same classes (all 40 000 points of
+    # both figures compared), 33 -> 13 s for the corollary's
+    "drill_safe_load": {"n": (200, 16), "h": 0.1, "t_end": 100.0, "settle": (1e-10, 2.0)},
+    "drill_safe_load_theorem": {"n": (200, 16), "h": 0.1, "t_end": 100.0, "settle": (1e-10, 2.0)},
     "chua_basin": {"n": (200, 16), "h": 1e-3, "theta": 0.5, "t_end": 50.0},
     "watt_andronov_mayer": {"n": (200, 16), "h": 1e-2, "t_end": 120.0},
 }
@@ -436,6 +438,8 @@ def _options(name: str, *, h_factor: float = 1.0, t_factor: float = 1.0) -> dict
     opts = {"h": cfg["h"] * h_factor, "t_span": (0.0, cfg["t_end"] * t_factor)}
     if "theta" in cfg:
         opts["theta"] = cfg["theta"]
+    if "settle" in cfg:
+        opts["settle_tol"], opts["settle_from"] = cfg["settle"]
     return opts
 
 

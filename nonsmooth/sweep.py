@@ -40,11 +40,12 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from ._validate import as_matrix, as_vector, check_t_span, positive, positive_int
+from ._validate import as_matrix, as_vector, check_t_span, number_in, positive, positive_int
 from .errors import ProblemError
 
 #: The options of :func:`~nonsmooth.simulate_batch` a sweep passes on.
-OPTIONS = ("h", "theta", "t_span", "summary_from", "t_eval", "tol", "newton", "newton_tol", "max_newton", "workers")
+OPTIONS = ("h", "theta", "t_span", "summary_from", "t_eval", "tol", "newton", "newton_tol", "max_newton", "workers",
+           "settle_tol", "settle_from", "settle_every")
 #: Problem parameters that are not grid axes (``x0`` is the sweep's own argument, ``t_span`` an option).
 NOT_AXES = ("x0", "t_span")
 #: Points per chunk when ``chunk_size`` is not given.
@@ -289,6 +290,10 @@ def _options(simulate_options, base) -> dict:
         out["newton"] = str(opts["newton"])
     if opts.get("workers") is not None:
         out["workers"] = positive_int(opts["workers"], "workers")
+    if opts.get("settle_tol") is not None:  # members at rest stop early (simulate_batch checks the rest)
+        out["settle_tol"] = positive(opts["settle_tol"], "settle_tol")
+        out["settle_from"] = number_in(opts.get("settle_from", t0), "settle_from", -np.inf, np.inf)
+        out["settle_every"] = positive_int(opts.get("settle_every", 256), "settle_every")
     return out
 
 

@@ -196,14 +196,17 @@ def classify(batch, tol: float = 1e-3) -> np.ndarray:
 
     0 — within ``tol`` (max norm) of its ``γ1`` equilibrium at the end of the run (the paper's theorem
     and corollary: the load is safe); 1 — stuck: on ``s = c`` at the last step with ``s`` constant (to
-    ``tol``) over the summary window (``summary_from`` on); 2 — neither by the end of the run (still
-    moving: convergence slows down as ``γ1 → a/2``); 3 — the run failed.
+    ``tol``) over the summary window (``summary_from`` on), or stopped there as settled
+    (``settle_tol``); 2 — neither by the end of the run (still moving: convergence slows down as
+    ``γ1 → a/2``); 3 — the run failed.
     """
     p = member_params(batch, "drill")
     target = equilibria(p["gamma1"], p["a"], p["c"])
+    settled = np.zeros(batch.size, bool) if batch.settled_at is None else np.isfinite(batch.settled_at)
     with np.errstate(invalid="ignore"):
         reached = np.max(np.abs(batch.x_final - target), axis=1) <= tol
-        stuck = (batch.mode_final[:, 0] == 0) & (batch.x_max[:, 0] - batch.x_min[:, 0] <= tol)
+        at_rest = settled | (batch.x_max[:, 0] - batch.x_min[:, 0] <= tol)
+        stuck = (batch.mode_final[:, 0] == 0) & at_rest
     return np.where(~batch.success, 3, np.where(reached, 0, np.where(stuck, 1, 2))).astype(np.int8)
 
 

@@ -263,3 +263,15 @@ def test_time_limit_cancels_hung_chunks_on_dask_and_records_them():
         assert time.monotonic() - t0 < 2.5  # did not wait for the hung chunks
     assert len(res.failures) == 6 and all("time_limit = 0.5 s" in m for m in res.failures.values())
     assert np.all(np.isnan(res.outcomes))
+
+
+def test_settling_members_stop_early_with_the_same_drill_classes():
+    grid = {"c": np.linspace(0.3, 1.4, 6), "gamma1": np.linspace(0.2, 1.25, 6), "gamma0": [0.0], "tau": [0.0]}
+    opts = {"h": 0.1, "t_span": (0.0, 100.0)}
+    full = ns.sweep("drill", grid, x0=np.zeros(3), outcome="classify", simulate_options=opts, progress=False)
+    early = ns.sweep("drill", grid, x0=np.zeros(3), outcome="classify", progress=False,
+                     simulate_options={**opts, "settle_tol": 1e-10, "settle_from": 2.0})
+    np.testing.assert_array_equal(early.categories(), full.categories())
+    assert {"reaches the γ1 equilibrium", "stuck at s = c"} <= set(np.ravel(full.categories()))
+    with pytest.raises(ns.ProblemError, match="settle_tol must be a positive"):
+        ns.sweep("drill", grid, outcome="classify", simulate_options={**opts, "settle_tol": -1.0}, progress=False)
