@@ -78,6 +78,14 @@ def positive_int(value, name: str) -> int:
     return int(value)
 
 
+def unit_interval(value, name: str) -> float:
+    """Return ``value`` as a float in the closed interval ``[0, 1]`` (e.g. the θ of the θ-method)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)) or not (
+            0.0 <= value <= 1.0):
+        raise ProblemError(f"{name} must be a number in [0, 1], got {value!r}")
+    return float(value)
+
+
 def number_in(value, name: str, low: float, high: float) -> float:
     """Return ``value`` as a float in the open interval ``(low, high)``, or raise ProblemError naming ``name``."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)) or not (

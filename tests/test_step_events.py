@@ -62,7 +62,7 @@ def test_event_times_are_first_order_in_h(watt, watt_crossings):
         errors.append(err)
         # the event states are on the trajectory, with the event function zero there
         np.testing.assert_allclose(r.x_events[0][:, 1], 0.0, atol=1e-12)
-        np.testing.assert_allclose(r.sol(r.t_events[0])[:, 1], 0.0, atol=1e-12) if hasattr(r, "sol") else None
+        np.testing.assert_allclose(r.sol(r.t_events[0])[:, 1], 0.0, atol=1e-12)  # on the interpolant
     ratio = errors[0] / errors[1]
     assert np.all((1.6 < ratio) & (ratio < 2.5)), ratio  # O(h): halving h halves the error
 
@@ -286,3 +286,12 @@ def test_newton_once_through_a_blow_up_is_refused_not_garbage(compiled):
     ok = ns.simulate(drill, h=1e-3, newton="once", compiled=compiled, t_span=(0.0, 5.0))
     full = ns.simulate(drill, h=1e-3, compiled=compiled, t_span=(0.0, 5.0))
     assert ok.success and np.abs(ok.x[-1] - full.x[-1]).max() < 1e-3  # a good linearisation is kept
+
+
+@pytest.mark.parametrize("bad", ["0.5", True, 1.5, float("nan")])
+def test_theta_is_checked_by_one_rule_everywhere(watt, bad):
+    for call in (lambda: ns.simulate(watt, h=1e-3, theta=bad),
+                 lambda: ns.simulate_batch("watt", np.tile(watt.x0, (2, 1)), h=1e-3, theta=bad, t_span=(0.0, 1.0)),
+                 lambda: ns.Stepper(watt.system, watt.x0, h=1e-3, theta=bad)):
+        with pytest.raises(ns.ProblemError, match=r"theta must be a number in \[0, 1\]"):
+            call()

@@ -99,7 +99,7 @@ def test_a_crashing_chunk_is_retried_then_recorded():
     (dict(grid={"A": ["fast"]}), r"grid\['A'\] must be a real vector"),
     (dict(grid={"A": [1.0]}, simulate_options={"dt": 1}), r"unknown simulate_options 'dt'; .* h, theta"),
     (dict(grid={"A": [1.0]}, simulate_options={"h": -1}), r"h must be a positive"),
-    (dict(grid={"A": [1.0]}, simulate_options={"theta": 7.0}), r"theta must be in \[0, 1\]"),
+    (dict(grid={"A": [1.0]}, simulate_options={"theta": 7.0}), r"theta must be a number in \[0, 1\]"),
     (dict(grid={"A": [1.0]}, chunk_size=0), r"chunk_size must be a positive integer"),
     (dict(grid={"A": [1.0]}, x0=[[1.0, 2.0]]), r"x0 must have shape \(any, 3\)"),
     (dict(grid={"A": [1.0]}, outcome="nope"), r"outcome must be 'final_state', 'classify'"),

@@ -262,7 +262,7 @@ def test_failing_step_raises_or_returns_partial():
 
 @pytest.mark.parametrize("kw, match", [
     (dict(h=0.0), "h must be a positive"),
-    (dict(h=0.1, theta=1.5), r"theta must be in \[0, 1\]"),
+    (dict(h=0.1, theta=1.5), r"theta must be a number in \[0, 1\]"),
     (dict(h=0.1, save_every=0), "save_every must be a positive integer"),
     (dict(h=0.1, newton="twice"), "newton must be one of"),
     (dict(h=0.1, stepsize=1), "no option 'stepsize'"),

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validate import check_t_span, number_in, positive, positive_int
+from .._validate import check_t_span, number_in, positive, positive_int, unit_interval
 from ..errors import ProblemError
 from ..onestep import DEFAULT_TOL
 from ..results import RunStatus
@@ -327,9 +327,7 @@ def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: f
     if h is None and "h" not in settings:
         raise ProblemError("h is required (a bare system has no recommended settings)")
     h = positive(h if h is not None else settings["h"], "h")
-    theta = float(theta if theta is not None else settings.get("theta", 1.0))
-    if not 0.0 <= theta <= 1.0:
-        raise ProblemError(f"theta must be in [0, 1], got {theta}")
+    theta = unit_interval(theta if theta is not None else settings.get("theta", 1.0), "theta")
     if newton not in NEWTON_MODES:
         raise ProblemError(f"newton must be one of {NEWTON_MODES}, got {newton!r}")
     tol, newton_tol = positive(tol, "tol"), positive(newton_tol, "newton_tol")

@@ -229,16 +229,16 @@ def solve_in_mode(M, q, lb, ub, guess, z, idx, A, b):
 
 
 #: Work arrays of :func:`solve_box` for ``m`` components (:func:`box_work`).
-BoxWork = namedtuple("BoxWork", "guess idx A b held")
+BoxWork = namedtuple("BoxWork", "idx A b held")
 
 
 @_njit
 def box_work(m):
     """Preallocated work arrays of :func:`solve_box`.
 
-    A mode guess, the interior index, the interior system and the previous mode's solution.
+    The interior index, the interior system and the previous mode's solution.
     """
-    return BoxWork(np.empty(m, dtype=np.int8), np.empty(m, dtype=np.int64), np.empty((m, m)), np.empty((m, 1)),
+    return BoxWork(np.empty(m, dtype=np.int64), np.empty((m, m)), np.empty((m, 1)),
                    np.empty(m))
 
 
@@ -286,7 +286,7 @@ def solve_box(Ms, qs, lb, ub, lam, mode, first, counters, work):
     measured 1.6× faster on the diode bridge picked another λ there (6.4 against 0).
     """
     m = qs.shape[0]
-    guess, idx, A, b, held = work
+    idx, A, b, held = work
     if not first:
         if solve_in_mode(Ms, qs, lb, ub, mode, held, idx, A, b):
             for j in range(m):

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._validate import as_vector, positive, positive_int
+from .._validate import as_vector, positive, positive_int, unit_interval
 from ..backends import get_backend
 from ..errors import ProblemError, SolverError
 from ..onestep import DEFAULT_TOL
@@ -122,9 +122,7 @@ class Stepper:
         if not np.isfinite(self.t):
             raise ProblemError(f"t0 must be finite, got {t0!r}")
         self.h = positive(h, "h")
-        self.theta = float(theta) if isinstance(theta, (int, float)) and 0.0 <= theta <= 1.0 else None
-        if self.theta is None:
-            raise ProblemError(f"theta must be a number in [0, 1], got {theta!r}")
+        self.theta = unit_interval(theta, "theta")
         if newton not in NEWTON_MODES:
             raise ProblemError(f"newton must be one of {NEWTON_MODES}, got {newton!r}")
         self.tol = positive(tol, "tol")

@@ -53,7 +53,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._validate import fits_in_memory, positive, positive_int
+from .._validate import fits_in_memory, positive, positive_int, unit_interval
 from ..backends import get_backend
 from ..errors import ProblemError, SolverError
 from ..events import EventLog, crossed, evaluate, locate, normalise_events, value_of
@@ -466,7 +466,7 @@ def lti_uniqueness(system, grid: Grid, theta: float, m: int) -> tuple[bool | Non
     one change) before Lemke — kept, and said in the result. Neither: a step may have several isolated
     solutions, which only the numpy loop's enumeration orders by the mode policy; the reason is returned.
     """
-    from ..onestep import is_p_matrix
+    from ..onestep import is_p_matrix, is_psd
 
     sign = np.asarray(system.law_arrays(m, grid.t0).sign, dtype=float)
     known = _UNIQUENESS.setdefault(system, {})  # per system object: a sweep of runs pays the test once
@@ -476,7 +476,7 @@ def lti_uniqueness(system, grid: Grid, theta: float, m: int) -> tuple[bool | Non
         for h in {grid.h, grid.h_last}:
             M = sign[:, None] * stepping.LTIStep.build(system, h, theta).W
             p = is_p_matrix(M)
-            if p is not True and float(np.min(np.linalg.eigvalsh(M + M.T))) < -1e-12 * max(1.0, float(np.abs(M).max())):
+            if p is not True and not is_psd(M, rtol=1e-12):
                 verdict = (p, f"the step matrix diag(s) W (h = {h:g}) is neither a P-matrix nor monotone: a step may "
                               f"have several solutions, which the numpy loop's enumeration orders by the mode policy")
                 break
@@ -686,12 +686,7 @@ def simulate_timestepping(
                       DeprecationWarning, stacklevel=3)
         t_eval = save_at
     h = positive(h, "h")
-    try:
-        theta = float(theta)
-    except (TypeError, ValueError):
-        raise ProblemError(f"theta must be a number in [0, 1], got {theta!r}") from None
-    if not 0.0 <= theta <= 1.0:
-        raise ProblemError(f"theta must be in [0, 1], got {theta}")
+    theta = unit_interval(theta, "theta")
     if newton not in NEWTON_MODES:
         raise ProblemError(f"newton must be one of {NEWTON_MODES}, got {newton!r}")
     tol = positive(tol, "tol")
