@@ -42,44 +42,33 @@ A_, C_, M_, GAMMA0, GAMMA1, TAU = range(6)
 
 @numba.njit(cache=True)
 def f(t, u, p):
-    """``(a y, −c y − s − x s, −c x + y s)`` for the state ``u = (s, y, x)``."""
+    """``(a y, −c y − s − x s, −c x + y s)`` for the state ``u = (s, y, x)``.
+
+    The model functions return tuples: inside the compiled loop they allocate nothing.
+    """
     s, y, x = u[0], u[1], u[2]
-    out = np.empty(3)
-    out[0] = p[A_] * y
-    out[1] = -p[C_] * y - s - x * s
-    out[2] = -p[C_] * x + y * s
-    return out
+    return (p[A_] * y, -p[C_] * y - s - x * s, -p[C_] * x + y * s)
 
 
 @numba.njit(cache=True)
 def jac_f(t, u, p):
     """``∂f/∂u``."""
     s, y, x = u[0], u[1], u[2]
-    out = np.zeros((3, 3))
-    out[0, 1] = p[A_]
-    out[1, 0] = -1.0 - x
-    out[1, 1] = -p[C_]
-    out[1, 2] = -s
-    out[2, 0] = y
-    out[2, 1] = s
-    out[2, 2] = -p[C_]
-    return out
+    return ((0.0, p[A_], 0.0),
+            (-1.0 - x, -p[C_], -s),
+            (y, s, -p[C_]))
 
 
 @numba.njit(cache=True)
 def g(t, u, p):
     """The output ``σ = s − c``."""
-    out = np.empty(1)
-    out[0] = u[0] - p[C_]
-    return out
+    return (u[0] - p[C_],)
 
 
 @numba.njit(cache=True)
 def jac_g(t, u, p):
     """``∂σ/∂u = (1, 0, 0)``."""
-    out = np.zeros((1, 3))
-    out[0, 0] = 1.0
-    return out
+    return ((1.0, 0.0, 0.0),)
 
 
 @numba.njit(cache=True)

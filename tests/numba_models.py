@@ -107,3 +107,42 @@ def lb_wavy(t, p):
 @numba.njit(cache=True)
 def ub_wavy(t, p):
     return p[0] * (1.0 + 0.5 * np.sin(t))
+
+
+@numba.njit(cache=True)
+def f_tuple(t, x, p):
+    """:func:`f` returning a tuple (allocates nothing in the compiled loop)."""
+    return (x[1], -p[0] * np.sin(x[0]) - p[1] * x[1])
+
+
+@numba.njit(cache=True)
+def jac_f_tuple(t, x, p):
+    """``∂f/∂x`` of :func:`f_tuple`, a tuple of rows."""
+    return ((0.0, 1.0), (-p[0] * np.cos(x[0]), -p[1]))
+
+
+@numba.njit(cache=True)
+def jac_f_array(t, x, p):
+    """``∂f/∂x`` of :func:`f` as an array."""
+    out = np.empty((2, 2))
+    out[0, 0], out[0, 1] = 0.0, 1.0
+    out[1, 0], out[1, 1] = -p[0] * np.cos(x[0]), -p[1]
+    return out
+
+
+@numba.njit(cache=True)
+def g_tuple(t, x, p):
+    """:func:`g` returning a one-tuple."""
+    return (x[1],)
+
+
+@numba.njit(cache=True)
+def jac_g_flat(t, x, p):
+    """``∂g/∂x`` as a flat tuple (one row: read as ``np.atleast_2d`` reads it)."""
+    return (0.0, 1.0)
+
+
+@numba.njit(cache=True)
+def f_tuple_long(t, x, p):
+    """A tuple one entry too long for the two states (a model bug)."""
+    return (x[1], -p[0] * np.sin(x[0]), 0.0)

@@ -9,12 +9,14 @@ import sys
 import textwrap
 from pathlib import Path
 
+import numba
 import numpy as np
 import pytest
 
 import nonsmooth as ns
 from nonsmooth.methods import compiled as core
 from nonsmooth.methods import stepping
+from nonsmooth.results import MODE_INTERIOR
 
 HERE = Path(__file__).resolve().parent
 numba_models = pytest.importorskip("numba_models")
@@ -204,3 +206,95 @@ def test_a_function_changing_shape_mid_run_is_named_with_step_and_time():
     system = ns.NonlinearSystem(f, [[0.0], [-1.0]], lambda t, x: np.array([x[1]]), ns.Sign())
     with pytest.raises(ns.ProblemError, match=r"^f returned shape \(3,\) at t = 0.05 \(step 4\), expected \(2,\)"):
         ns.simulate(system, [1.0, 0.0], (0.0, 1.0), h=0.01)
+
+
+# -- model functions returning tuples; the mode-operator cache --------------------------------------
+
+
+def test_tuple_returning_model_functions_give_the_array_models_trajectory():
+    """Tuples (no allocation in the loop), flat one-row Jacobians and arrays are read alike, in both loops."""
+    p = [1.0, 0.1, 0.3]
+    arrays = ns.NonlinearSystem(numba_models.f, [[0.0], [-1.0]], numba_models.g, ns.Sign(), args=p,
+                                jac_f=numba_models.jac_f_array)
+    tuples = ns.NonlinearSystem(numba_models.f_tuple, [[0.0], [-1.0]], numba_models.g_tuple, ns.Sign(), args=p,
+                                jac_f=numba_models.jac_f_tuple, jac_g=numba_models.jac_g_flat)
+    a = ns.simulate(arrays, [1.0, 0.0], (0.0, 6.0), h=1e-2)
+    b = ns.simulate(tuples, [1.0, 0.0], (0.0, 6.0), h=1e-2)
+    c = ns.simulate(tuples, [1.0, 0.0], (0.0, 6.0), h=1e-2, compiled=False)
+    assert a.extras["loop"] == b.extras["loop"] == "compiled" and c.extras["loop"] == "numpy"
+    assert (a.mode == MODE_INTERIOR).any(), "the run reaches the stuck phase"
+    np.testing.assert_allclose(b.x, a.x, atol=1e-12)
+    np.testing.assert_allclose(c.x, b.x, atol=1e-10)
+    np.testing.assert_allclose(b.lam, a.lam, atol=1e-10)
+
+
+def test_a_tuple_of_the_wrong_length_is_named_before_the_run():
+    system = ns.NonlinearSystem(numba_models.f_tuple_long, [[0.0], [-1.0]], numba_models.g_tuple, ns.Sign(),
+                                args=[1.0, 0.1, 0.3])
+    with pytest.raises(ns.ProblemError, match=r"^f\b.*shape \(2,\)"):
+        ns.simulate(system, [1.0, 0.0], (0.0, 1.0), h=1e-2, compiled=True)
+
+
+def test_fill_reads_arrays_and_tuples_and_refuses_other_sizes():
+    from nonsmooth.methods import lowlevel
+
+    @numba.njit
+    def into(value, out):
+        return lowlevel.fill(value, out)
+
+    out = np.empty((2, 2))
+    assert into(((1.0, 2.0), (3.0, 4.0)), out) and out.tolist() == [[1, 2], [3, 4]]
+    assert into(np.arange(4.0).reshape(2, 2), out) and out.tolist() == [[0, 1], [2, 3]]
+    assert not into(((1.0, 2.0, 0.0), (3.0, 4.0, 0.0)), out)
+    assert not into(np.zeros(4), out), "a flat array fills a single row or column only"
+    row = np.empty((1, 3))
+    assert into((1.0, 2.0, 3.0), row) and row.tolist() == [[1, 2, 3]]
+    assert into(np.array([4.0, 5.0, 6.0]), row) and row.tolist() == [[4, 5, 6]]
+    col = np.empty(3)
+    assert not into((1.0, 2.0), col) and not into(np.zeros(4), col)
+    assert into((1, 2.5, 3), col) and col.tolist() == [1, 2.5, 3]
+    for value, target in ((((1.0, 2.0), (3.0, 4.0)), np.empty((2, 2))), ((1.0, 2.0, 3.0), np.empty((1, 3))),
+                          (np.zeros(4), np.empty((2, 2))), ((1.0,), np.empty(2))):  # the Python twin agrees
+        assert lowlevel.fill(value, target.copy()) == into(value, target.copy())
+
+
+def test_the_cached_mode_operator_solves_as_the_elimination_does():
+    """solve_box with the per-mode affine map (constant M, bounds) equals the per-step elimination.
+
+    The cache starts as garbage (NaN operators, keys that collide with no real mode) so a read of an
+    unbuilt slot cannot pass unnoticed; many random q visit many modes of an m = 4 box VI.
+    """
+    from nonsmooth.methods import kernels
+
+    rng = np.random.default_rng(3)
+    m = 4
+    R = rng.standard_normal((m, m))
+    M = R @ R.T + 0.5 * np.eye(m)  # monotone: a unique solution per q
+    lb, ub = np.array([-1.0, 0.0, -np.inf, -2.0]), np.array([1.0, np.inf, 0.5, 2.0])
+
+    def work(garbage):
+        w = kernels.box_work(m)
+        if garbage:
+            w.key[:] = -1
+            w.Z[:] = np.nan
+            w.z0[:] = np.nan
+        return w
+
+    cached, plain = work(True), work(False)
+    lam_c, lam_p = np.zeros(m), np.zeros(m)
+    mode_c, mode_p = np.zeros(m, dtype=np.int8), np.zeros(m, dtype=np.int8)
+    cnt_c, cnt_p = np.zeros(4, dtype=np.int64), np.zeros(4, dtype=np.int64)
+    q = rng.standard_normal(m)
+    for k in range(400):
+        q = 0.9 * q + 0.6 * rng.standard_normal(m)  # correlated: the previous mode often holds
+        sc = kernels.solve_box(M, q, lb, ub, lam_c, mode_c, k == 0, cnt_c, cached, True)
+        sp = kernels.solve_box(M, q, lb, ub, lam_p, mode_p, k == 0, cnt_p, plain, False)
+        assert sc[0] and sp[0]
+        np.testing.assert_allclose(lam_c, lam_p, atol=1e-12)
+        assert (mode_c == mode_p).all()
+        w = M @ lam_c + q
+        for i in range(m):  # and it is a solution: w ≥ 0 at lb, ≤ 0 at ub, = 0 inside
+            if lam_c[i] > lb[i] + 1e-9 and lam_c[i] < ub[i] - 1e-9:
+                assert abs(w[i]) < 1e-9
+    assert cnt_c[2] == cnt_p[2] > 100, "the guess held as often, and often"
+    assert (cached.key >= 0).sum() > 3, "several modes were cached"

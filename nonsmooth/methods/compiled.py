@@ -33,6 +33,12 @@ that name, the signature and this file's timestamp: the first process on a
 machine compiles (seconds), every later one loads. Parameters ``p`` are data
 (an array argument), so a new parameter value never compiles anything.
 
+**No reference counting, no allocation in a step.** :func:`run` allocates the work arrays and calls
+:func:`steps`, which borrows every array it is given (:func:`~nonsmooth.methods.lowlevel.borrowed`:
+numba's atomic reference counts cost the drill's loop a third of its time); the model's values are
+copied into work arrays (:func:`~nonsmooth.methods.lowlevel.fill`), so a model written with tuples
+allocates nothing per Newton iteration.
+
 :func:`lti_scalar_run` is the measured special case of :func:`run` for LTI
 systems with ``m = 1`` (scalars instead of length-one arrays: 44 vs 276 ns per
 saved Watt step). :func:`run_batch` maps the loop over the members of a batch
@@ -54,6 +60,7 @@ import numpy as np
 from ..results import MODE_INTERIOR
 from . import kernels
 from .kernels import branch_residual, gauss_solve_inplace, solve_box, solve_scalar
+from .lowlevel import borrowed, fill
 
 # -- named state (numba types them as named tuples; defined here so cached code can refer to them) ------
 
@@ -98,7 +105,7 @@ LINEARISATION = 13
 # Slots: bound per model by :func:`specialise` (placeholders here, never called as such).
 USER_F = USER_JAC_F = USER_G = USER_JAC_G = USER_GMAT = None
 F = JAC_F = GOUT = JAC_G = GMAT = GLAM = JAC_GLAM = FD_TARGET = LINEARISE = BEGIN = OUTPUT = None
-EVENTS = EVENT_HEAD = EVENT_TAIL = CHECK_EVENTS = ONCE_HOLDS = None
+EVENTS = EVENT_HEAD = EVENT_TAIL = CHECK_EVENTS = ONCE_HOLDS = STEP_LOOP = None
 HAS_ARGS = LINEAR = CONSTANT_G = False
 #: Whether the specialised loop is for ``m = 1`` (a compile-time constant: the other branch of the one-step
 #: solve is pruned before typing, which halves the compile of a loop).
@@ -146,23 +153,29 @@ def run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
 
     ``summ`` (see :func:`summarise`) is updated after every step when it is not empty; the user events
     ``ev`` (:data:`EventState`) are evaluated after every step when there are any (:func:`check_events`).
+    The work arrays are allocated here and the steps run in :func:`steps`, which borrows them.
     """
+    n = carry.x.shape[0]
+    m = carry.lam.shape[0]
+    work = Work(np.empty(n), np.empty(m), np.empty(m, dtype=np.int8), np.zeros(n), np.empty(m), np.empty(n),
+                np.empty(m), np.empty((n, m)), np.empty((m, m)), np.empty((n, n)), np.empty((n, m + 1)),
+                kernels.box_work(m), np.empty(n), np.empty((n, n)), np.empty((n, m)), np.empty(m), np.empty((m, n)))
+    return STEP_LOOP(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev, work)
+
+
+#: The step loop's work arrays (allocated by :func:`run`): the iterate, the step's problem, and the model's
+#: values ``f``, ``∂f/∂x``, ``G``, ``g``, ``∂g/∂x`` at the iterate (:func:`~nonsmooth.methods.lowlevel.fill`).
+Work = namedtuple("Work", "xi lam_i mode_i explicit y x_free qs H M J rhs box fx Jf Gx gv gx")
+
+
+def steps(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev, work):
+    """The steps of :func:`run`, every array borrowed (:func:`~nonsmooth.methods.lowlevel.borrowed`)."""
+    data, p, tab, carry, rec, summ, ev, work = (borrowed(data), borrowed(p), borrowed(tab), borrowed(carry),
+                                                borrowed(rec), borrowed(summ), borrowed(ev), borrowed(work))
     x, lam, mode, counters = carry
     n = x.shape[0]
     m = lam.shape[0]
-    xi = np.empty(n)
-    lam_i = np.empty(m)
-    mode_i = np.empty(m, dtype=np.int8)
-    explicit = np.zeros(n)
-    y = np.empty(m)
-    x_free = np.empty(n)
-    qs = np.empty(m)
-    H_work = np.empty((n, m))
-    M_work = np.empty((m, m))
-    J_work = np.empty((n, n))
-    rhs_work = np.empty((n, m + 1))
-    box = kernels.box_work(m)
-    # Named tuples unpacked once: a field read inside the loop costs a reference-count pair per step.
+    xi, lam_i, mode_i, y, x_free, qs, box = work.xi, work.lam_i, work.mode_i, work.y, work.x_free, work.qs, work.box
     lbs, ubs, slbs, subs, ta, te = tab
     idx, out_x, out_lam, out_y, out_mode, out_res, out_iter, out_newton, out_amb = rec
     theta, tol, newton_tol, max_newton = opts
@@ -174,7 +187,8 @@ def run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
         tk1 = t1 if k == n_steps - 1 else t0 + (k + 1) * h
         hk = tk1 - tk
         r = k - k0 if rows > 1 else 0
-        BEGIN(tk, hk, x, p, data, theta, explicit)
+        if not BEGIN(tk, hk, x, p, data, theta, work):
+            return MODEL_SHAPE, k
         for i in range(n):
             xi[i] = x[i]
         for i in range(m):
@@ -187,8 +201,8 @@ def run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
         it = 0
         while it < max_newton:
             it += 1
-            code, H, Ms = LINEARISE(tk, tk1, hk, k == n_steps - 1, k - k0, x, xi, lam_i, explicit, p, data,
-                                    ta, te, theta, x_free, qs, H_work, M_work, J_work, rhs_work)
+            code, H, Ms = LINEARISE(tk, tk1, hk, k == n_steps - 1, k - k0, x, xi, lam_i, p, data, ta, te, theta,
+                                    work)
             if code != OK:
                 return code, k
             for i in range(m):
@@ -202,7 +216,8 @@ def run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
                 mode_i[0] = md
                 iters = 0
             else:
-                solved, amb, iters = solve_box(Ms, qs, lbs[r], ubs[r], lam_i, mode_i, first, counters, box)
+                solved, amb, iters = solve_box(Ms, qs, lbs[r], ubs[r], lam_i, mode_i, first, counters, box,
+                                               LINEAR and rows == 1 and k != n_steps - 1)
                 res = branch_residual(Ms, qs, lam_i, lbs, ubs, slbs, subs, r) if solved else np.inf
             counters[COUNT_HAVE_MODE] = 1
             total += iters
@@ -227,8 +242,12 @@ def run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
         if not converged:
             return NEWTON, k
         if not LINEAR:
-            if max_newton == 1 and not ONCE_HOLDS(tk1, hk, x, xi, lam_i, explicit, p, data, theta, newton_tol):
-                return LINEARISATION, k
+            if max_newton == 1:
+                holds = ONCE_HOLDS(tk1, hk, x, xi, lam_i, p, data, theta, newton_tol, work)
+                if holds < 0:
+                    return MODEL_SHAPE, k
+                if holds == 0:
+                    return LINEARISATION, k
         events = 0
         if HAS_EVENTS:  # a compile-time constant: without events the check is not even compiled
             events = CHECK_EVENTS(k, tk1, x, xi, p, ev)
@@ -246,7 +265,8 @@ def run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
         summarise(tk1, x, switched, interior, summ)
         pos = counters[COUNT_POS]
         if pos < S and idx[pos] == k + 1:
-            OUTPUT(tk1, k - k0, x, lam, p, data, te, y)
+            if not OUTPUT(tk1, k - k0, x, lam, p, data, te, work):
+                return MODEL_SHAPE, k
             for i in range(n):
                 out_x[pos, i] = x[i]
             for i in range(m):
@@ -316,16 +336,17 @@ def events_link(t, x, p, out, i):
 # -- LTI provider --------------------------------------------------------------------------------------
 
 
-def lti_begin(tk, hk, x, p, data, theta, explicit):
+def lti_begin(tk, hk, x, p, data, theta, work):
     """Nothing to do before an LTI step (the explicit part is inside ``P``)."""
+    return True
 
 
-def lti_linearise(tk, tk1, hk, last, r, x, xi, lam_i, explicit, p, data, ta, te, theta, x_free, qs, H_work, M_work,
-                  J, rhs):
+def lti_linearise(tk, tk1, hk, last, r, x, xi, lam_i, p, data, ta, te, theta, work):
     """``x_free = P x_k + c_k`` and ``q = diag(s)(C x_free + e)`` into the work arrays.
 
     ``H = h S B`` and ``M = diag(s) W`` are the precomputed (constant) ones.
     """
+    x_free, qs = work.x_free, work.qs
     P = data.Pl if last else data.P
     c0 = data.c0l if last else data.c0
     Sh = data.Shl if last else data.Sh
@@ -351,13 +372,14 @@ def lti_linearise(tk, tk1, hk, last, r, x, xi, lam_i, explicit, p, data, ta, te,
     return OK, (data.Bhl if last else data.Bh), (data.Msl if last else data.Ms)
 
 
-def lti_once_holds(tk1, hk, x, xi, lam, explicit, p, data, theta, newton_tol):
+def lti_once_holds(tk1, hk, x, xi, lam, p, data, theta, newton_tol, work):
     """An LTI step is exact in one linear solve (never called: the loop tests ``LINEAR`` first)."""
-    return True
+    return 1
 
 
-def lti_output(tk1, r, x, lam, p, data, te, y):
-    """``y = C x + e + D λ``."""
+def lti_output(tk1, r, x, lam, p, data, te, work):
+    """``y = C x + e + D λ`` into ``work.y``."""
+    y = work.y
     m = y.shape[0]
     timed_e = te.shape[0] > 0
     for i in range(m):
@@ -367,6 +389,7 @@ def lti_output(tk1, r, x, lam, p, data, te, y):
         for j in range(m):
             acc += data.D[i, j] * lam[j]
         y[i] = acc
+    return True
 
 
 def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
@@ -376,6 +399,8 @@ def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
     :func:`~nonsmooth.methods.kernels.solve_scalar`, same checks, same outcome
     codes), without the generic provider and the arrays of length one.
     """
+    data, p, tab, carry, rec, summ, ev = (borrowed(data), borrowed(p), borrowed(tab), borrowed(carry), borrowed(rec),
+                                          borrowed(summ), borrowed(ev))
     x, lam_arr, mode_arr, counters = carry
     lbs, ubs, slbs, subs, ta, te = tab
     idx, out_x, out_lam, out_y, out_mode, out_res, out_iter, out_newton, out_amb = rec
@@ -481,29 +506,32 @@ def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
 # -- nonlinear provider (Newton) -----------------------------------------------------------------------
 
 
-def newton_begin(tk, hk, x, p, data, theta, explicit):
-    """``explicit = (1 − θ) f(t_k, x_k)`` (kept through the step's Newton iterations)."""
+def newton_begin(tk, hk, x, p, data, theta, work):
+    """``explicit = (1 − θ) f(t_k, x_k)`` (kept through the step's Newton iterations); ``False``: wrong shape."""
     if theta != 1.0:
-        fk = F(tk, x, explicit, p, data)
+        fk = work.fx
+        if not fill(F(tk, x, work.lam_i, p, data), fk):
+            return False
         for i in range(x.shape[0]):
-            explicit[i] = (1.0 - theta) * fk[i]
+            work.explicit[i] = (1.0 - theta) * fk[i]
+    return True
 
 
-def newton_linearise(tk, tk1, hk, last, r, x, xi, lam_i, explicit, p, data, ta, te, theta, x_free, qs, H, Ms, J, rhs):
+def newton_linearise(tk, tk1, hk, last, r, x, xi, lam_i, p, data, ta, te, theta, work):
     """The step linearised at the iterate ``x^i`` (see the module docstring).
 
     Code ``SINGULAR``, ``NONFINITE_MODEL`` or ``MODEL_SHAPE`` when ``J`` is singular, a model function
-    returned NaN/inf, or an array of the wrong shape.
+    returned NaN/inf, or an array (or tuple) of the wrong shape. The model's values are copied into the
+    work arrays (:func:`~nonsmooth.methods.lowlevel.fill`), so a short result is never read past its end.
     """
     n = x.shape[0]
     m = lam_i.shape[0]
-    fx = F(tk1, xi, lam_i, p, data)
-    Jf = JAC_F(tk1, xi, lam_i, p, data)
-    Gx = GMAT(tk1, xi, lam_i, p, data)
-    gv = GOUT(tk1, xi, lam_i, p, data)
-    gx = JAC_G(tk1, xi, lam_i, p, data)
-    if (fx.shape[0] != n or Jf.shape[0] != n or Jf.shape[1] != n or Gx.shape[0] != n or Gx.shape[1] != m
-            or gv.shape[0] != m or gx.shape[0] != m or gx.shape[1] != n):  # never read past a short array
+    explicit, x_free, qs, H, Ms, J, rhs = work.explicit, work.x_free, work.qs, work.H, work.M, work.J, work.rhs
+    fx, Jf, gv, gx = work.fx, work.Jf, work.gv, work.gx
+    Gx = data.G if CONSTANT_G else work.Gx
+    if not (fill(F(tk1, xi, lam_i, p, data), fx) and fill(JAC_F(tk1, xi, lam_i, p, data), Jf)
+            and (CONSTANT_G or fill(GMAT(tk1, xi, lam_i, p, data), Gx)) and fill(GOUT(tk1, xi, lam_i, p, data), gv)
+            and fill(JAC_G(tk1, xi, lam_i, p, data), gx)):
         return MODEL_SHAPE, H, Ms
     finite = True
     for i in range(n):
@@ -544,24 +572,33 @@ def newton_linearise(tk, tk1, hk, last, r, x, xi, lam_i, explicit, p, data, ta, 
     return OK, H, Ms
 
 
-def newton_once_holds(tk1, hk, x, xi, lam, explicit, p, data, theta, newton_tol):
-    """:func:`~nonsmooth.methods.kernels.once_step_holds` at the step's end, ``f`` and ``G`` evaluated there."""
+def newton_once_holds(tk1, hk, x, xi, lam, p, data, theta, newton_tol, work):
+    """:func:`~nonsmooth.methods.kernels.once_step_holds` at the step's end, ``f`` and ``G`` evaluated there.
+
+    1: holds, 0: does not, −1: a model function returned the wrong shape.
+    """
     xmax = 0.0
     for i in range(x.shape[0]):
         xmax = max(xmax, abs(xi[i]))
-    return kernels.once_step_holds(x, xi, F(tk1, xi, lam, p, data), GMAT(tk1, xi, lam, p, data), lam, explicit, hk,
-                                   theta, newton_tol * (1.0 + xmax))
+    Gx = data.G if CONSTANT_G else work.Gx
+    if not (fill(F(tk1, xi, lam, p, data), work.fx) and (CONSTANT_G or fill(GMAT(tk1, xi, lam, p, data), Gx))):
+        return -1
+    return 1 if kernels.once_step_holds(x, xi, work.fx, Gx, lam, work.explicit, hk, theta,
+                                        newton_tol * (1.0 + xmax)) else 0
 
 
-def newton_output(tk1, r, x, lam, p, data, te, y):
-    """``y = g(t, x) + D λ``."""
-    gv = GOUT(tk1, x, lam, p, data)
+def newton_output(tk1, r, x, lam, p, data, te, work):
+    """``y = g(t, x) + D λ`` into ``work.y``; ``False``: ``g`` returned the wrong shape."""
+    gv, y = work.gv, work.y
+    if not fill(GOUT(tk1, x, lam, p, data), gv):
+        return False
     m = y.shape[0]
     for i in range(m):
         acc = gv[i]
         for j in range(m):
             acc += data.D[i, j] * lam[j]
         y[i] = acc
+    return True
 
 
 # -- slot adapters: every model function is called as (t, x, λ, p, data) inside the loop ---------------
@@ -608,8 +645,9 @@ def gmat_constant(t, x, lam, p, data):
 
 
 def glam(t, x, lam, p, data):
-    """``G(t, x) λ``: the finite-difference target of ``∂(Gλ)/∂x``."""
-    Gx = GMAT(t, x, lam, p, data)
+    """``G(t, x) λ``: the finite-difference target of ``∂(Gλ)/∂x`` (its shape was checked by the step)."""
+    Gx = np.empty((x.shape[0], lam.shape[0]))
+    fill(GMAT(t, x, lam, p, data), Gx)
     out = np.zeros(Gx.shape[0])
     for i in range(Gx.shape[0]):
         for j in range(Gx.shape[1]):
@@ -620,7 +658,7 @@ def glam(t, x, lam, p, data):
 def fd_jacobian(t, x, lam, p, data):
     """Central differences of ``FD_TARGET`` in ``x``, step ``6e-6 max(1, |x_j|)`` (as the numpy path)."""
     f0 = FD_TARGET(t, x, lam, p, data)
-    out = np.empty((f0.shape[0], x.shape[0]))
+    out = np.empty((len(f0), x.shape[0]))
     xp = x.copy()
     for j in range(x.shape[0]):
         step = 6e-6 * max(1.0, abs(x[j]))
@@ -629,7 +667,7 @@ def fd_jacobian(t, x, lam, p, data):
         xp[j] = x[j] - step
         fm = FD_TARGET(t, xp, lam, p, data)
         xp[j] = x[j]
-        for i in range(f0.shape[0]):
+        for i in range(len(f0)):
             out[i, j] = (fp[i] - fm[i]) / (2.0 * step)
     return out
 
@@ -649,7 +687,7 @@ def tabulate_bounds(times, p, lb, ub):
 
 
 USER_LB = USER_UB = None
-RUN = TABULATE = DATA_OF = None
+RUN = TABULATE = DATA_OF = BATCH_MEMBERS = None
 
 #: What :func:`specialise` returns: the one-trajectory loop, the bounds tabulator (or None), the batch kernel.
 Specialised = namedtuple("Specialised", "loop tabulate batch")
@@ -717,6 +755,18 @@ def run_batch(grid, opts, datas, P, tabs, timed_bounds, chunk, X, LAM, MODE, COU
     ``every`` steps that started at ``t ≥ t_from`` and over which its state moved by at most
     ``tol (1 + ‖x‖∞)`` (max norm); ``SETTLED[i]`` is then that time (left NaN otherwise).
     """
+    # Borrowed (lowlevel.borrowed) here, outside the prange: the members share datas, tabs and P, and counting
+    # references to them from every core would make the cores fight over the cache lines of the counts.
+    return BATCH_MEMBERS(grid, opts, borrowed(datas), borrowed(P), borrowed(tabs), timed_bounds, chunk, borrowed(X),
+                         borrowed(LAM), borrowed(MODE), borrowed(COUNTERS), borrowed(SUMM), borrowed(rec_idx),
+                         borrowed(OX), borrowed(OLAM), borrowed(OY), borrowed(OMODE), borrowed(ORES), borrowed(OITER),
+                         borrowed(ONEWT), borrowed(OAMB), borrowed(CODES), borrowed(STEPS), borrowed(ev), settle,
+                         borrowed(SETTLED))
+
+
+def batch_members(grid, opts, datas, P, tabs, timed_bounds, chunk, X, LAM, MODE, COUNTERS, SUMM, rec_idx, OX, OLAM,
+                  OY, OMODE, ORES, OITER, ONEWT, OAMB, CODES, STEPS, ev, settle, SETTLED):
+    """The ``prange`` over the members of :func:`run_batch` (its arguments borrowed)."""
     N = X.shape[0]
     n = X.shape[1]
     m = LAM.shape[1]
@@ -790,7 +840,7 @@ def run_batch(grid, opts, datas, P, tabs, timed_bounds, chunk, X, LAM, MODE, COU
 #: Source files whose change must invalidate every specialised loop (numba tracks only the file of
 #: the function it caches, not the functions it calls).
 _OWN_SOURCES = (__file__, kernels.__file__, sys.modules[kernels._lemke_box.py_func.__module__].__file__,
-                sys.modules[kernels.crossed.py_func.__module__].__file__)
+                sys.modules[kernels.crossed.py_func.__module__].__file__, sys.modules[borrowed.__module__].__file__)
 _SPECIALISED: dict = {}
 #: Providers inlined into the loop (numba IR inlining lets it drop the per-call reference counting).
 _INLINE = ("BEGIN", "LINEARISE", "OUTPUT")
@@ -906,11 +956,14 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
                       f"events_{i:03d}", tag, cache)
     g["EVENTS"] = chain
     g["CHECK_EVENTS"] = _bind(check_events, g, "check_events", tag, cache)
+    if kind != "lti_scalar":
+        g["STEP_LOOP"] = _bind(steps, g, "steps", tag, cache)
     loop = _bind(lti_scalar_run if kind == "lti_scalar" else run, g, "run", tag, cache)
     tabulate = _bind(tabulate_bounds, g, "tabulate_bounds", tag, cache) if bounds else None
     g.update(RUN=loop, TABULATE=tabulate if tabulate is not None else _no_bounds)
     g["DATA_OF"] = _bind(lti_data_of if kind != "nonlinear" else nonlinear_data_of, g, "data_of", tag, cache)
-    batch = _bind(run_batch, g, "run_batch", tag, cache, parallel=True)  # compiled on its first call only
+    g["BATCH_MEMBERS"] = _bind(batch_members, g, "batch_members", tag, cache, parallel=True)
+    batch = _bind(run_batch, g, "run_batch", tag, cache)  # compiled on its first call only
     _SPECIALISED[tag] = Specialised(loop, tabulate, batch)
     return _SPECIALISED[tag]
 

@@ -228,18 +228,103 @@ def solve_in_mode(M, q, lb, ub, guess, z, idx, A, b):
     return True
 
 
-#: Work arrays of :func:`solve_box` for ``m`` components (:func:`box_work`).
-BoxWork = namedtuple("BoxWork", "idx A b held")
+#: Work arrays of :func:`solve_box` for ``m`` components (:func:`box_work`): the interior index, the interior
+#: system, the previous mode's solution, and the cache of mode operators (:func:`mode_operator`): per slot the
+#: mode's code ``key`` (−1: empty), ``Z`` and ``z0``, and the system's right-hand sides ``R``.
+BoxWork = namedtuple("BoxWork", "idx A b held key Z z0 R")
+
+#: Slots of the mode-operator cache (direct-mapped on the mode's base-3 code).
+MODE_SLOTS = 64
 
 
 @_njit
 def box_work(m):
-    """Preallocated work arrays of :func:`solve_box`.
+    """Preallocated work arrays of :func:`solve_box` (no allocation per step)."""
+    return BoxWork(np.empty(m, dtype=np.int64), np.empty((m, m)), np.empty((m, 1)), np.empty(m),
+                   np.full(MODE_SLOTS, -1, dtype=np.int64), np.empty((MODE_SLOTS, m, m)), np.empty((MODE_SLOTS, m)),
+                   np.empty((m, m + 1)))
 
-    The interior index, the interior system and the previous mode's solution.
+
+@_njit
+def mode_code(mode):
+    """The mode as a number ``Σ_i (mode_i + 1) 3^i ≥ 0`` (mode codes are −1, 0, 1)."""
+    code = 0
+    for i in range(mode.shape[0] - 1, -1, -1):
+        code = 3 * code + np.int64(mode[i]) + 1
+    return code
+
+
+@_njit
+def mode_operator(M, lb, ub, guess, Z, z0, idx, A, R):
+    """``Z``, ``z0`` with ``z = Z q + z0`` the solution of the mode ``guess``'s equations for every ``q``.
+
+    ``LOWER``/``UPPER`` components: ``z_i = lb_i`` / ``ub_i`` (rows of ``Z`` zero); ``INTERIOR`` ones:
+    ``z_I = −M_II⁻¹ (q_I + M_IB z_B)`` — one elimination with ``m + 1`` right-hand sides. ``False``
+    when a fixed component's bound is infinite or ``M_II`` is singular (the mode cannot hold).
     """
-    return BoxWork(np.empty(m, dtype=np.int64), np.empty((m, m)), np.empty((m, 1)),
-                   np.empty(m))
+    m = M.shape[0]
+    nI = 0
+    for i in range(m):
+        for c in range(m):
+            Z[i, c] = 0.0
+        if guess[i] == MODE_LOWER:
+            if not np.isfinite(lb[i]):
+                return False
+            z0[i] = lb[i]
+        elif guess[i] == MODE_UPPER:
+            if not np.isfinite(ub[i]):
+                return False
+            z0[i] = ub[i]
+        else:
+            idx[nI] = i
+            nI += 1
+    if nI == 0:
+        return True
+    for a in range(nI):
+        i = idx[a]
+        for c in range(m + 1):
+            R[a, c] = 0.0
+        R[a, i] = -1.0
+        acc = 0.0
+        for j in range(m):
+            if guess[j] != MODE_INTERIOR:
+                acc -= M[i, j] * z0[j]
+        R[a, m] = acc
+        for c2 in range(nI):
+            A[a, c2] = M[i, idx[c2]]
+    if not gauss_solve_inplace(A[:nI, :nI], R[:nI]):
+        return False
+    for a in range(nI):
+        i = idx[a]
+        for c in range(m):
+            Z[i, c] = R[a, c]
+        z0[i] = R[a, m]
+    return True
+
+
+@_njit
+def holds_by_operator(M, q, lb, ub, guess, Z, z0, z):
+    """``z = Z q + z0`` (:func:`mode_operator`), verified as :func:`solve_in_mode` verifies its solve."""
+    m = q.shape[0]
+    tol = zero_tolerance(q)
+    for i in range(m):
+        acc = z0[i]
+        for c in range(m):
+            acc += Z[i, c] * q[c]
+        if guess[i] == MODE_INTERIOR:
+            if not (lb[i] - tol <= acc <= ub[i] + tol):
+                return False
+            acc = min(max(acc, lb[i]), ub[i])
+        z[i] = acc
+    for i in range(m):
+        if guess[i] == MODE_INTERIOR:
+            continue
+        w = q[i]
+        for j in range(m):
+            w += M[i, j] * z[j]
+        if (guess[i] == MODE_LOWER and w < -tol) or (guess[i] == MODE_UPPER and w > tol):
+            return False
+    return True
 
 
 @_inline
@@ -277,8 +362,13 @@ def scalar_branches(M, q, lb, ub, slb, sub, prev_z, prev_mode, first):
 
 
 @_njit
-def solve_box(Ms, qs, lb, ub, lam, mode, first, counters, work):
+def solve_box(Ms, qs, lb, ub, lam, mode, first, counters, work, constant):
     """m > 1, monotone: the previous step's mode (:func:`solve_in_mode`), else Lemke on the box VI.
+
+    With ``constant`` (the same ``M`` and bounds on every call with this ``work``: an LTI system's steps of
+    size ``h`` with constant bounds) the mode's solution is the cached affine map of ``q``
+    (:func:`mode_operator`, built the first time the mode is tried): a matrix-vector product instead
+    of an elimination per step.
 
     Returns ``(solved, ambiguous, pivots)``; ``work``: :func:`box_work` (no allocation per step). Lemke,
     not a search over the neighbouring modes, follows a failed guess: where a step's multipliers form a
@@ -286,9 +376,17 @@ def solve_box(Ms, qs, lb, ub, lam, mode, first, counters, work):
     measured 1.6× faster on the diode bridge picked another λ there (6.4 against 0).
     """
     m = qs.shape[0]
-    idx, A, b, held = work
+    idx, A, b, held, key, Z, z0, R = work
     if not first:
-        if solve_in_mode(Ms, qs, lb, ub, mode, held, idx, A, b):
+        if constant and m <= 39:  # 3^39 < 2^63: the code is exact
+            mcode = mode_code(mode)
+            slot = mcode % MODE_SLOTS
+            if key[slot] != mcode and key[slot] != -2 - mcode:  # -2 - code: the mode's M_II is singular
+                key[slot] = mcode if mode_operator(Ms, lb, ub, mode, Z[slot], z0[slot], idx, A, R) else -2 - mcode
+            ok = key[slot] == mcode and holds_by_operator(Ms, qs, lb, ub, mode, Z[slot], z0[slot], held)
+        else:
+            ok = solve_in_mode(Ms, qs, lb, ub, mode, held, idx, A, b)
+        if ok:
             for j in range(m):
                 lam[j] = held[j]
             modes_of(Ms, qs, lam, mode)

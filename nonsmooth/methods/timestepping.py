@@ -61,6 +61,7 @@ from ..onestep import DEFAULT_TOL
 from ..results import RunStatus, SimulationResult
 from . import compiled as core
 from . import stepping
+from .lowlevel import fill
 
 NEWTON_MODES = ("full", "once")
 #: Steps per chunk of time-dependent tables (bounds, inputs).
@@ -583,10 +584,10 @@ def check_model(system, x0, t0):
             sig = "(t, x, p)" if system.args is not None else "(t, x)"
             raise ProblemError(f"{name}{sig} cannot be called at t = {t0:g}, x = x0 for the compiled loop: "
                                f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from exc
-        shape = np.shape(out)
-        if not isinstance(out, np.ndarray) or out.dtype != np.float64 or shape != want[name]:
-            raise ProblemError(f"{name} must return a float64 array of shape {want[name]} for the compiled loop, got "
-                               f"{type(out).__name__} of shape {shape}"
+        kind = np.asarray(out).dtype.kind if isinstance(out, (np.ndarray, tuple)) else ""
+        if kind not in ("f", "i", "u") or not fill(out, np.empty(want[name])):
+            raise ProblemError(f"{name} must return a real array or tuple of shape {want[name]} for the compiled "
+                               f"loop, got {type(out).__name__} of shape {np.shape(out)}"
                                + (f" and dtype {out.dtype}" if isinstance(out, np.ndarray) else ""))
 
 

@@ -1,0 +1,138 @@
+r"""Two numba building blocks of the compiled loops: borrowed array views, and model results copied into work arrays.
+
+**Borrowed views** — no reference counting inside a step.
+
+numba counts references to every array it holds, with an *atomic* increment or
+decrement (``lock inc`` / ``lock dec``, 3–7 ns each here) whenever an array is
+bound to a variable and released — also when an inlined function binds its
+arguments. numba's pruning pass removes the pairs only within a basic block or
+a simple diamond, so a step that unpacks named tuples and calls inlined
+providers in loops with early exits keeps dozens of them per Newton iteration:
+34 % of the drill loop's time (``perf``, 2026-12-17). In a ``prange`` batch the
+counts of arrays shared by all members are moreover written by every core at
+once, and the cache line they live on travels between the cores.
+
+:func:`borrowed` returns the same arrays (same data, shape, strides, type) with
+no owner (a null ``meminfo``): their increments and decrements are a null test.
+That is sound only while the owner outlives the view, so a loop borrows **its
+own arguments** — the caller holds those for the whole call — and never an
+array it allocated itself (numba frees a local as soon as its last use has
+passed). The views must not be returned or stored in an array that outlives
+the call.
+
+**Model results into work arrays** — :func:`fill`. A model function may return
+an array or a tuple (a tuple of rows for a matrix). A numba function that
+returns a tuple allocates nothing, where each ``np.empty`` result costs an
+allocation and a free (≈ 40 ns each in the drill's loop, 4 per Newton
+iteration). :func:`fill` copies either into the loop's work array and reports
+a size mismatch, so a short result is never read past its end.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba.core import cgutils, types
+from numba.extending import intrinsic, overload
+
+
+def _strip(context, builder, ty, value):
+    """``value`` of numba type ``ty`` with every array in it (recursively through tuples) unowned."""
+    if isinstance(ty, types.Array):
+        ary = context.make_array(ty)(context, builder, value=value)
+        ary.meminfo = cgutils.get_null_value(ary.meminfo.type)
+        ary.parent = cgutils.get_null_value(ary.parent.type)
+        return ary._getvalue()
+    if isinstance(ty, types.BaseTuple):
+        for i, item in enumerate(ty):
+            part = _strip(context, builder, item, builder.extract_value(value, i))
+            value = builder.insert_value(value, part, i)
+        return value
+    return value
+
+
+@intrinsic
+def borrowed(typingctx, obj):
+    """``obj`` (an array, or a tuple or named tuple holding arrays) as views that own nothing.
+
+    For the loop's own arguments only (see the module docstring).
+    """
+    if not (isinstance(obj, types.Array) or isinstance(obj, types.BaseTuple)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        return _strip(context, builder, signature.args[0], args[0])
+
+    return obj(obj), codegen
+
+
+
+def fill(value, out):
+    """Copy a model function's result into the work array ``out``; ``False`` when the sizes differ.
+
+    ``value`` is an array or a tuple (a tuple of rows for a matrix): a numba function that returns a
+    tuple allocates nothing, the array of an ``np.empty`` costs ≈ 40 ns per call in the loop. Into a
+    matrix with one row or one column a flat array or tuple fills in order, as ``np.atleast_2d`` /
+    ``reshape(n, -1)`` read it in the numpy loop. (Pure Python here; compiled by the overload below.)
+    """
+    flat = np.asarray(value, dtype=float)
+    if flat.size != out.size or (flat.ndim == 2 and flat.shape != out.shape) or (
+            flat.ndim == 1 and out.ndim == 2 and min(out.shape) != 1):
+        return False
+    out[...] = flat.reshape(out.shape)
+    return True
+
+
+def _fill_source(value, out) -> str | None:
+    """Source text of a ``fill`` specialised to the types: the tuple's items unrolled, arrays in loops."""
+    body = ["def impl(value, out):"]
+    if isinstance(value, types.Array):
+        if value.ndim == out.ndim:
+            body += ["    for d in range(value.ndim):",
+                     "        if value.shape[d] != out.shape[d]:",
+                     "            return False"]
+            if out.ndim == 1:
+                body += ["    for i in range(out.shape[0]):", "        out[i] = value[i]"]
+            else:
+                body += ["    for i in range(out.shape[0]):", "        for j in range(out.shape[1]):",
+                         "            out[i, j] = value[i, j]"]
+        elif value.ndim == 1 and out.ndim == 2:
+            body += ["    if min(out.shape[0], out.shape[1]) != 1 or value.shape[0] != out.shape[0] * out.shape[1]:",
+                     "        return False",
+                     "    for i in range(value.shape[0]):",
+                     "        out[i // out.shape[1], i % out.shape[1]] = value[i]"]
+        else:
+            return None
+        return "\n".join(body + ["    return True"])
+    if not isinstance(value, types.BaseTuple):
+        return None
+    rows = [item for item in value]
+    nested = [isinstance(r, types.BaseTuple) for r in rows]
+    if out.ndim == 1 and not any(nested):
+        body += [f"    if out.shape[0] != {len(rows)}:", "        return False"]
+        body += [f"    out[{i}] = value[{i}]" for i in range(len(rows))]
+    elif out.ndim == 2 and rows and all(nested):
+        widths = {len(r) for r in rows}
+        if len(widths) != 1:
+            return "def impl(value, out):\n    return False"
+        body += [f"    if out.shape[0] != {len(rows)} or out.shape[1] != {widths.pop()}:", "        return False"]
+        body += [f"    out[{i}, {j}] = value[{i}][{j}]" for i, r in enumerate(rows) for j in range(len(r))]
+    elif out.ndim == 2 and not any(nested):
+        L = len(rows)
+        body += [f"    if min(out.shape[0], out.shape[1]) != 1 or out.shape[0] * out.shape[1] != {L}:",
+                 "        return False"]
+        body += [f"    out[{i} // out.shape[1], {i} % out.shape[1]] = value[{i}]" for i in range(L)]
+    else:
+        return None
+    return "\n".join(body + ["    return True"])
+
+
+@overload(fill)
+def _fill_overload(value, out):
+    if not isinstance(out, types.Array) or out.ndim not in (1, 2):
+        return None
+    src = _fill_source(value, out)
+    if src is None:
+        return None
+    scope: dict = {}
+    exec(src, scope)  # noqa: S102 - generated from the numba types above, no user text
+    return scope["impl"]
