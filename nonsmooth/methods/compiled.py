@@ -59,7 +59,7 @@ import numpy as np
 
 from ..results import MODE_INTERIOR
 from . import kernels
-from .kernels import branch_residual, gauss_solve_inplace, solve_box, solve_scalar
+from .kernels import branch_residual, solve_box, solve_scalar
 from .lowlevel import borrowed, fill
 
 # -- named state (numba types them as named tuples; defined here so cached code can refer to them) ------
@@ -107,6 +107,9 @@ USER_F = USER_JAC_F = USER_G = USER_JAC_G = USER_GMAT = None
 F = JAC_F = GOUT = JAC_G = GMAT = GLAM = JAC_GLAM = FD_TARGET = LINEARISE = BEGIN = OUTPUT = None
 EVENTS = EVENT_HEAD = EVENT_TAIL = CHECK_EVENTS = ONCE_HOLDS = STEP_LOOP = None
 HAS_ARGS = LINEAR = CONSTANT_G = False
+#: The number of states and of law components when the loop is compiled for them (a nonlinear model: its
+#: functions fix them), else 0 (read from the arrays). Compile-time constants: LLVM unrolls the small loops.
+N_FIXED = M_FIXED = 0
 #: Whether the specialised loop is for ``m = 1`` (a compile-time constant: the other branch of the one-step
 #: solve is pruned before typing, which halves the compile of a loop).
 SCALAR_STEP = False
@@ -173,8 +176,8 @@ def steps(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev, work):
     data, p, tab, carry, rec, summ, ev, work = (borrowed(data), borrowed(p), borrowed(tab), borrowed(carry),
                                                 borrowed(rec), borrowed(summ), borrowed(ev), borrowed(work))
     x, lam, mode, counters = carry
-    n = x.shape[0]
-    m = lam.shape[0]
+    n = N_FIXED if N_FIXED > 0 else x.shape[0]
+    m = M_FIXED if M_FIXED > 0 else lam.shape[0]
     xi, lam_i, mode_i, y, x_free, qs, box = work.xi, work.lam_i, work.mode_i, work.y, work.x_free, work.qs, work.box
     lbs, ubs, slbs, subs, ta, te = tab
     idx, out_x, out_lam, out_y, out_mode, out_res, out_iter, out_newton, out_amb = rec
@@ -524,8 +527,8 @@ def newton_linearise(tk, tk1, hk, last, r, x, xi, lam_i, p, data, ta, te, theta,
     returned NaN/inf, or an array (or tuple) of the wrong shape. The model's values are copied into the
     work arrays (:func:`~nonsmooth.methods.lowlevel.fill`), so a short result is never read past its end.
     """
-    n = x.shape[0]
-    m = lam_i.shape[0]
+    n = N_FIXED if N_FIXED > 0 else x.shape[0]
+    m = M_FIXED if M_FIXED > 0 else lam_i.shape[0]
     explicit, x_free, qs, H, Ms, J, rhs = work.explicit, work.x_free, work.qs, work.H, work.M, work.J, work.rhs
     fx, Jf, gv, gx = work.fx, work.Jf, work.gv, work.gx
     Gx = data.G if CONSTANT_G else work.Gx
@@ -553,7 +556,7 @@ def newton_linearise(tk, tk1, hk, last, r, x, xi, lam_i, p, data, ta, te, theta,
             finite = finite and np.isfinite(gx[i, j])
     if not finite:
         return NONFINITE_MODEL, H, Ms
-    if not gauss_solve_inplace(J, rhs):
+    if not kernels.gauss_solve(J, rhs, n, m + 1):
         return SINGULAR, H, Ms
     for i in range(n):
         x_free[i] = xi[i] - rhs[i, 0]
@@ -894,7 +897,7 @@ def _bind(pyfunc, g: dict, name: str, tag: str, cache: bool, inline: bool = Fals
 
 
 def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: bool = True,
-               bounds: dict | None = None, events: tuple = (), scalar: bool = False):
+               bounds: dict | None = None, events: tuple = (), scalar: bool = False, dims: tuple = (0, 0)):
     """The compiled ``(run, tabulate_bounds)`` for a model; compiled on first use, cached on disk.
 
     Parameters
@@ -916,13 +919,18 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
     scalar : bool
         ``m = 1`` (kind ``"nonlinear"``): the loop compiles the scalar one-step solve only; otherwise the
         ``m > 1`` one only.
+    dims : (n, m)
+        Compile the loop for ``n`` states and ``m`` law components (constants LLVM unrolls the loops
+        with: the drill's step 1.6× faster); ``(0, 0)``: any. Given for nonlinear models, whose functions
+        fix the dimensions anyway; an LTI loop serves every dimension (one compile for all systems).
     """
     bounds = bounds or {}
     slots = {**user, **bounds, **{f"EVENT_{i:03d}": fn for i, fn in enumerate(events)}}
     fns = {name: _as_numba(fn, name.removeprefix("USER_").lower()) for name, fn in slots.items()}
     keys = [(name, *_source_key(fn)) for name, fn in sorted(fns.items())]
     scalar = scalar or kind == "lti_scalar"
-    h = hashlib.sha256(repr((kind, has_args, constant_G, scalar, numba.__version__, [k[:2] for k in keys])).encode())
+    h = hashlib.sha256(repr((kind, has_args, constant_G, scalar, tuple(dims), numba.__version__,
+                             [k[:2] for k in keys])).encode())
     h.update(_own_sources_digest())
     tag = h.hexdigest()[:20]
     if tag in _SPECIALISED:
@@ -931,7 +939,7 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
     g = dict(globals())
     g.update(fns)
     g.update(HAS_ARGS=has_args, CONSTANT_G=constant_G, LINEAR=kind != "nonlinear", SCALAR_STEP=scalar,
-             HAS_EVENTS=len(events) > 0)
+             HAS_EVENTS=len(events) > 0, N_FIXED=int(dims[0]), M_FIXED=int(dims[1]))
     if kind == "lti_scalar":
         plan = []
     elif kind == "lti":

@@ -436,7 +436,16 @@ def gauss_solve_inplace(LU, X):
     Hand-written because ``np.linalg.solve`` costs seconds of numba compile time
     (and allocates); returns ``False`` for a (numerically) singular or non-finite ``A``.
     """
-    n = LU.shape[0]
+    return gauss_solve(LU, X, LU.shape[0], X.shape[1])
+
+
+@_inline
+def gauss_solve(LU, X, n, r):
+    """:func:`gauss_solve_inplace` for the leading ``n × n`` block and ``r`` right-hand sides.
+
+    Inlined: where ``n`` and ``r`` are compile-time constants (a nonlinear model's dimensions,
+    :func:`nonsmooth.methods.compiled.specialise`) LLVM unrolls the loops — 3× faster for ``n = 3``.
+    """
     scale = 0.0
     for i in range(n):
         for j in range(n):
@@ -453,16 +462,16 @@ def gauss_solve_inplace(LU, X):
         if piv != col:
             for j in range(n):
                 LU[col, j], LU[piv, j] = LU[piv, j], LU[col, j]
-            for j in range(X.shape[1]):
+            for j in range(r):
                 X[col, j], X[piv, j] = X[piv, j], X[col, j]
         for i in range(col + 1, n):
             factor = LU[i, col] / LU[col, col]
             for j in range(col, n):
                 LU[i, j] -= factor * LU[col, j]
-            for j in range(X.shape[1]):
+            for j in range(r):
                 X[i, j] -= factor * X[col, j]
     for col in range(n - 1, -1, -1):
-        for j in range(X.shape[1]):
+        for j in range(r):
             acc = X[col, j]
             for k in range(col + 1, n):
                 acc -= LU[col, k] * X[k, j]
