@@ -298,3 +298,25 @@ def test_the_cached_mode_operator_solves_as_the_elimination_does():
                 assert abs(w[i]) < 1e-9
     assert cnt_c[2] == cnt_p[2] > 100, "the guess held as often, and often"
     assert (cached.key >= 0).sum() > 3, "several modes were cached"
+
+
+def test_borrowed_views_are_the_callers_arrays_without_an_owner():
+    """lowlevel.borrowed: same data, shape and type, writes reach the caller, tuples are borrowed item by item."""
+    from nonsmooth.methods import lowlevel
+
+    @numba.njit
+    def write_through(pair, scale):
+        a, b = lowlevel.borrowed(pair)
+        c = lowlevel.borrowed(scale)
+        for i in range(a.shape[0]):
+            a[i] = i * c[0]
+        for i in range(b.shape[0]):
+            for j in range(b.shape[1]):
+                b[i, j] = a[i] + j
+        return a.shape[0] + b.shape[0] * b.shape[1]
+
+    a, b = np.zeros(4), np.zeros((4, 2))
+    assert write_through((a, b), np.array([2.0])) == 12
+    assert a.tolist() == [0, 2, 4, 6] and b[:, 1].tolist() == [1, 3, 5, 7]
+    with pytest.raises(numba.TypingError):
+        numba.njit(lambda v: lowlevel.borrowed(v))(1.0)  # arrays and tuples only
