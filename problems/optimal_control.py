@@ -69,40 +69,32 @@ def optimal_time(x) -> float:
 
 @numba.njit(cache=True)
 def f(t, x):
-    """``x' = G(x) λ`` only: no drift."""
-    return np.zeros(2)
+    """``x' = G(x) λ`` only: no drift (tuples: the compiled loop allocates nothing)."""
+    return (0.0, 0.0)
 
 
 @numba.njit(cache=True)
 def jac_f(t, x):
     """``∂f/∂x = 0``."""
-    return np.zeros((2, 2))
+    return ((0.0, 0.0), (0.0, 0.0))
 
 
 @numba.njit(cache=True)
 def G(t, x):
     """``(−x2, 1)ᵀ``: ``x1' = −x2 λ``, ``x2' = λ`` with ``λ = −u``."""
-    out = np.empty((2, 1))
-    out[0, 0] = -x[1]
-    out[1, 0] = 1.0
-    return out
+    return ((-x[1],), (1.0,))
 
 
 @numba.njit(cache=True)
 def g(t, x):
     """The switching function ``σ = x1 − x2²/2``."""
-    out = np.empty(1)
-    out[0] = x[0] - 0.5 * x[1] ** 2
-    return out
+    return (x[0] - 0.5 * x[1] ** 2,)
 
 
 @numba.njit(cache=True)
 def jac_g(t, x):
     """``∂σ/∂x = (1, −x2)``."""
-    out = np.empty((1, 2))
-    out[0, 0] = 1.0
-    out[0, 1] = -x[1]
-    return out
+    return ((1.0, -x[1]),)
 
 
 def _expect_rest(rest):
