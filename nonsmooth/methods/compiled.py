@@ -160,9 +160,17 @@ def run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
     """
     n = carry.x.shape[0]
     m = carry.lam.shape[0]
-    work = Work(np.empty(n), np.empty(m), np.empty(m, dtype=np.int8), np.zeros(n), np.empty(m), np.empty(n),
-                np.empty(m), np.empty((n, m)), np.empty((m, m)), np.empty((n, n)), np.empty((n, m + 1)),
-                kernels.box_work(m), np.empty(n), np.empty((n, n)), np.empty((n, m)), np.empty(m), np.empty((m, n)))
+    if SCALAR_STEP:  # a compile-time constant: the scalar loops never type box_work (nor its solve)
+        box = kernels.BoxWork(np.empty(0, dtype=np.int64), np.empty((0, 0)), np.empty((0, 1)), np.empty(0),
+                              np.empty(0, dtype=np.int64), np.empty((0, 0, 0)), np.empty((0, 0)), np.empty((0, 1)))
+    else:
+        box = kernels.box_work(m)
+    explicit = np.empty(n)
+    for i in range(n):
+        explicit[i] = 0.0
+    work = Work(np.empty(n), np.empty(m), np.empty(m, dtype=np.int8), explicit, np.empty(m), np.empty(n),
+                np.empty(m), np.empty((n, m)), np.empty((m, m)), np.empty((n, n)), np.empty((n, m + 1)), box,
+                np.empty(n), np.empty((n, n)), np.empty((n, m)), np.empty(m), np.empty((m, n)))
     return STEP_LOOP(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev, work)
 
 

@@ -240,9 +240,11 @@ MODE_SLOTS = 64
 @_njit
 def box_work(m):
     """Preallocated work arrays of :func:`solve_box` (no allocation per step)."""
-    return BoxWork(np.empty(m, dtype=np.int64), np.empty((m, m)), np.empty((m, 1)), np.empty(m),
-                   np.full(MODE_SLOTS, -1, dtype=np.int64), np.empty((MODE_SLOTS, m, m)), np.empty((MODE_SLOTS, m)),
-                   np.empty((m, m + 1)))
+    key = np.empty(MODE_SLOTS, dtype=np.int64)
+    for i in range(MODE_SLOTS):
+        key[i] = -1
+    return BoxWork(np.empty(m, dtype=np.int64), np.empty((m, m)), np.empty((m, 1)), np.empty(m), key,
+                   np.empty((MODE_SLOTS, m, m)), np.empty((MODE_SLOTS, m)), np.empty((m, m + 1)))
 
 
 @_njit
@@ -355,9 +357,16 @@ def scalar_branches(M, q, lb, ub, slb, sub, prev_z, prev_mode, first):
     count = scalar_candidates(M, q, lb, ub, slb, sub, prev_z, Z)
     if count <= 1:
         return count, Z[0, 0]
-    Ms = np.full((1, 1), M)
-    qs = np.full(1, q)
-    c = select(Z, count, Ms, qs, np.full(1, prev_mode, dtype=np.int8), np.full(1, prev_z), first)
+    # np.empty and a store, not np.full: np.full's implementation adds ~0.3 s to the first compile of every loop
+    Ms = np.empty((1, 1))
+    Ms[0, 0] = M
+    qs = np.empty(1)
+    qs[0] = q
+    pm = np.empty(1, dtype=np.int8)
+    pm[0] = prev_mode
+    pz = np.empty(1)
+    pz[0] = prev_z
+    c = select(Z, count, Ms, qs, pm, pz, first)
     return count, Z[c, 0]
 
 
