@@ -110,6 +110,9 @@ HAS_ARGS = LINEAR = CONSTANT_G = False
 #: The number of states and of law components when the loop is compiled for them (a nonlinear model: its
 #: functions fix them), else 0 (read from the arrays). Compile-time constants: LLVM unrolls the small loops.
 N_FIXED = M_FIXED = 0
+#: Whether the nonlinear loop checks a single-linearisation step (``max_newton == 1``: ``newton="once"``)
+#: against the step equations; a loop specialised for full Newton leaves the check out (compile time).
+CHECK_ONCE = True
 #: Whether the specialised loop is for ``m = 1`` (a compile-time constant: the other branch of the one-step
 #: solve is pruned before typing, which halves the compile of a loop).
 SCALAR_STEP = False
@@ -252,7 +255,7 @@ def steps(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev, work):
                 break
         if not converged:
             return NEWTON, k
-        if not LINEAR:
+        if not LINEAR and CHECK_ONCE:  # CHECK_ONCE: a compile-time constant (specialise's check_once)
             if max_newton == 1:
                 holds = ONCE_HOLDS(tk1, hk, x, xi, lam_i, p, data, theta, newton_tol, work)
                 if holds < 0:
@@ -905,7 +908,8 @@ def _bind(pyfunc, g: dict, name: str, tag: str, cache: bool, inline: bool = Fals
 
 
 def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: bool = True,
-               bounds: dict | None = None, events: tuple = (), scalar: bool = False, dims: tuple = (0, 0)):
+               bounds: dict | None = None, events: tuple = (), scalar: bool = False, dims: tuple = (0, 0),
+               check_once: bool = True):
     """The compiled ``(run, tabulate_bounds)`` for a model; compiled on first use, cached on disk.
 
     Parameters
@@ -931,13 +935,17 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
         Compile the loop for ``n`` states and ``m`` law components (constants LLVM unrolls the loops
         with: the drill's step 1.6× faster); ``(0, 0)``: any. Given for nonlinear models, whose functions
         fix the dimensions anyway; an LTI loop serves every dimension (one compile for all systems).
+    check_once : bool
+        Compile the check of ``newton="once"`` steps (:func:`newton_once_holds`); ``False`` for a loop
+        that will only run with ``max_newton > 1`` (the default Newton): 1 s less to compile.
     """
     bounds = bounds or {}
     slots = {**user, **bounds, **{f"EVENT_{i:03d}": fn for i, fn in enumerate(events)}}
     fns = {name: _as_numba(fn, name.removeprefix("USER_").lower()) for name, fn in slots.items()}
     keys = [(name, *_source_key(fn)) for name, fn in sorted(fns.items())]
     scalar = scalar or kind == "lti_scalar"
-    h = hashlib.sha256(repr((kind, has_args, constant_G, scalar, tuple(dims), numba.__version__,
+    check_once = bool(check_once) or kind != "nonlinear"
+    h = hashlib.sha256(repr((kind, has_args, constant_G, scalar, tuple(dims), check_once, numba.__version__,
                              [k[:2] for k in keys])).encode())
     h.update(_own_sources_digest())
     tag = h.hexdigest()[:20]
@@ -947,7 +955,7 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
     g = dict(globals())
     g.update(fns)
     g.update(HAS_ARGS=has_args, CONSTANT_G=constant_G, LINEAR=kind != "nonlinear", SCALAR_STEP=scalar,
-             HAS_EVENTS=len(events) > 0, N_FIXED=int(dims[0]), M_FIXED=int(dims[1]))
+             HAS_EVENTS=len(events) > 0, N_FIXED=int(dims[0]), M_FIXED=int(dims[1]), CHECK_ONCE=check_once)
     if kind == "lti_scalar":
         plan = []
     elif kind == "lti":

@@ -360,10 +360,12 @@ def choose_loop(system, m, monotone, backend, backend_options, compiled) -> tupl
 # -- the compiled loop -------------------------------------------------------------------------------------
 
 
-def specialised_for(system, m: int, events: tuple = (), n: int = 0) -> core.Specialised:
+def specialised_for(system, m: int, events: tuple = (), n: int = 0, max_newton: int = 0) -> core.Specialised:
     """The compiled loop (and tabulator, batch kernel) of ``system``'s model and events: built once per model.
 
     ``n``: the number of states; a nonlinear model's loop is compiled for ``(n, m)`` (0: for any).
+    ``max_newton > 1``: the loop runs full Newton only and leaves out the check of single-linearisation
+    steps (0: unknown, the check is compiled).
     """
     bounds = _numba_bounds(system.law)
     has_args = system.args is not None
@@ -372,7 +374,7 @@ def specialised_for(system, m: int, events: tuple = (), n: int = 0) -> core.Spec
                                events=events)
     return core.specialise("nonlinear", _model_functions(system), has_args=has_args,
                            constant_G=system._G_const is not None, bounds=bounds, events=events, scalar=m == 1,
-                           dims=(n, m) if n > 0 else (0, 0))
+                           dims=(n, m) if n > 0 else (0, 0), check_once=max_newton <= 1)
 
 
 class StepEvents:
@@ -533,7 +535,8 @@ def _run_compiled(system, x0, grid, opts, rec, m, events, k_end, deadline):
     buffer has been drained.
     """
     t_c = time.perf_counter()
-    loop, tabulate, _ = specialised_for(system, m, events.compiled if events else (), n=x0.size)
+    loop, tabulate, _ = specialised_for(system, m, events.compiled if events else (), n=x0.size,
+                                        max_newton=opts.max_newton)
     tables = StepTables(system, m, grid, tabulate)
     data = step_data(system, grid, opts.theta, tables.sign, m)
     p = np.empty(0) if system.args is None else np.ascontiguousarray(system.args, dtype=float)
