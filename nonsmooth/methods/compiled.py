@@ -177,9 +177,23 @@ def run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
     return STEP_LOOP(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev, work)
 
 
-#: The step loop's work arrays (allocated by :func:`run`): the iterate, the step's problem, and the model's
-#: values ``f``, ``∂f/∂x``, ``G``, ``g``, ``∂g/∂x`` at the iterate (:func:`~nonsmooth.methods.lowlevel.fill`).
+#: The step loop's work arrays (allocated by :func:`run`, or by :func:`new_work` for a call from Python): the
+#: iterate, the step's problem, and the model's values ``f``, ``∂f/∂x``, ``G``, ``g``, ``∂g/∂x`` at the
+#: iterate (:func:`~nonsmooth.methods.lowlevel.fill`).
 Work = namedtuple("Work", "xi lam_i mode_i explicit y x_free qs H M J rhs box fx Jf Gx gv gx")
+
+
+def new_work(n: int, m: int) -> Work:
+    """:data:`Work` for ``n`` states and ``m`` law components, allocated in Python (what :func:`run` makes).
+
+    The one-trajectory driver calls :func:`steps` with it directly: a compiled wrapper that allocated it
+    would make numba optimise the whole linked loop a second time (≈ 1 s of every first compile).
+    """
+    e = np.empty
+    box = kernels.BoxWork(e(m, dtype=np.int64), e((m, m)), e((m, 1)), e(m), np.full(kernels.MODE_SLOTS, -1, np.int64),
+                          e((kernels.MODE_SLOTS, m, m)), e((kernels.MODE_SLOTS, m)), e((m, m + 1)))
+    return Work(e(n), e(m), e(m, dtype=np.int8), np.zeros(n), e(m), e(n), e(m), e((n, m)), e((m, m)), e((n, n)),
+                e((n, m + 1)), box, e(n), e((n, n)), e((n, m)), e(m), e((m, n)))
 
 
 def steps(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev, work):
@@ -703,8 +717,9 @@ def tabulate_bounds(times, p, lb, ub):
 USER_LB = USER_UB = None
 RUN = TABULATE = DATA_OF = BATCH_MEMBERS = None
 
-#: What :func:`specialise` returns: the one-trajectory loop, the bounds tabulator (or None), the batch kernel.
-Specialised = namedtuple("Specialised", "loop tabulate batch")
+#: What :func:`specialise` returns: the one-trajectory loop (called with a trailing :func:`new_work` when
+#: ``needs_work``), the bounds tabulator (or None), the batch kernel.
+Specialised = namedtuple("Specialised", "loop tabulate batch needs_work")
 
 
 @numba.njit(cache=True)
@@ -982,13 +997,14 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
     g["CHECK_EVENTS"] = _bind(check_events, g, "check_events", tag, cache)
     if kind != "lti_scalar":
         g["STEP_LOOP"] = _bind(steps, g, "steps", tag, cache)
-    loop = _bind(lti_scalar_run if kind == "lti_scalar" else run, g, "run", tag, cache)
+    g["RUN"] = _bind(lti_scalar_run if kind == "lti_scalar" else run, g, "run", tag, cache)
+    loop = g["RUN"] if kind == "lti_scalar" else g["STEP_LOOP"]
     tabulate = _bind(tabulate_bounds, g, "tabulate_bounds", tag, cache) if bounds else None
-    g.update(RUN=loop, TABULATE=tabulate if tabulate is not None else _no_bounds)
+    g.update(TABULATE=tabulate if tabulate is not None else _no_bounds)
     g["DATA_OF"] = _bind(lti_data_of if kind != "nonlinear" else nonlinear_data_of, g, "data_of", tag, cache)
     g["BATCH_MEMBERS"] = _bind(batch_members, g, "batch_members", tag, cache, parallel=True)
     batch = _bind(run_batch, g, "run_batch", tag, cache)  # compiled on its first call only
-    _SPECIALISED[tag] = Specialised(loop, tabulate, batch)
+    _SPECIALISED[tag] = Specialised(loop, tabulate, batch, kind != "lti_scalar")
     return _SPECIALISED[tag]
 
 

@@ -535,8 +535,9 @@ def _run_compiled(system, x0, grid, opts, rec, m, events, k_end, deadline):
     buffer has been drained.
     """
     t_c = time.perf_counter()
-    loop, tabulate, _ = specialised_for(system, m, events.compiled if events else (), n=x0.size,
-                                        max_newton=opts.max_newton)
+    loop, tabulate, _, needs_work = specialised_for(system, m, events.compiled if events else (), n=x0.size,
+                                                    max_newton=opts.max_newton)
+    work = (core.new_work(x0.size, m),) if needs_work else ()
     tables = StepTables(system, m, grid, tabulate)
     data = step_data(system, grid, opts.theta, tables.sign, m)
     p = np.empty(0) if system.args is None else np.ascontiguousarray(system.args, dtype=float)
@@ -556,7 +557,7 @@ def _run_compiled(system, x0, grid, opts, rec, m, events, k_end, deadline):
         a = k0
         while a < k1 and code == core.OK:
             b = min(k1, a + TIME_SLICE) if deadline is not None else k1
-            args = (a, b, core_grid, opts, data, p, _tail(tab, a - k0), carry, record, summ, ev)
+            args = (a, b, core_grid, opts, data, p, _tail(tab, a - k0), carry, record, summ, ev, *work)
             if compile_time is None:
                 compile_time = core.warm_up(loop, *args)
                 compile_time = time.perf_counter() - t_c if compile_time else 0.0
