@@ -258,11 +258,13 @@ def test_fill_reads_arrays_and_tuples_and_refuses_other_sizes():
         assert lowlevel.fill(value, target.copy()) == into(value, target.copy())
 
 
-def test_the_cached_mode_operator_solves_as_the_elimination_does():
-    """solve_box with the per-mode affine map (constant M, bounds) equals the per-step elimination.
+def test_the_cached_mode_operator_gives_the_modes_solution():
+    """solve_box with the per-mode affine map, cached (constant M, bounds) or built per call, against numpy.
 
-    The cache starts as garbage (NaN operators, keys that collide with no real mode) so a read of an
-    unbuilt slot cannot pass unnoticed; many random q visit many modes of an m = 4 box VI.
+    The cache starts as garbage (NaN operators, keys that match no mode) so that a read of an unbuilt
+    slot cannot pass unnoticed; many random q visit many modes of an m = 4 box VI. The reference is the
+    mode's own equations solved by numpy: bound components at their bound, the interior ones from
+    ``M_II z_I = −(q_I + M_IB z_B)``.
     """
     from nonsmooth.methods import kernels
 
@@ -272,29 +274,35 @@ def test_the_cached_mode_operator_solves_as_the_elimination_does():
     M = R @ R.T + 0.5 * np.eye(m)  # monotone: a unique solution per q
     lb, ub = np.array([-1.0, 0.0, -np.inf, -2.0]), np.array([1.0, np.inf, 0.5, 2.0])
 
-    def work(garbage):
+    def work():
         w = kernels.box_work(m)
-        if garbage:
-            w.key[:] = -1
-            w.Z[:] = np.nan
-            w.z0[:] = np.nan
+        w.Z[:] = np.nan
+        w.z0[:] = np.nan
         return w
 
-    cached, plain = work(True), work(False)
+    cached, per_call = work(), work()
     lam_c, lam_p = np.zeros(m), np.zeros(m)
     mode_c, mode_p = np.zeros(m, dtype=np.int8), np.zeros(m, dtype=np.int8)
     cnt_c, cnt_p = np.zeros(4, dtype=np.int64), np.zeros(4, dtype=np.int64)
     q = rng.standard_normal(m)
     for k in range(400):
         q = 0.9 * q + 0.6 * rng.standard_normal(m)  # correlated: the previous mode often holds
+        before = mode_c.copy()
+        held = cnt_c[2]
         sc = kernels.solve_box(M, q, lb, ub, lam_c, mode_c, k == 0, cnt_c, cached, True)
-        sp = kernels.solve_box(M, q, lb, ub, lam_p, mode_p, k == 0, cnt_p, plain, False)
+        sp = kernels.solve_box(M, q, lb, ub, lam_p, mode_p, k == 0, cnt_p, per_call, False)
         assert sc[0] and sp[0]
         np.testing.assert_allclose(lam_c, lam_p, atol=1e-12)
         assert (mode_c == mode_p).all()
+        if cnt_c[2] > held:  # the previous mode held: λ is that mode's solution
+            inner = before == MODE_INTERIOR
+            z = np.where(before == 1, ub, lb).astype(float)
+            z[inner] = 0.0
+            z[inner] = np.linalg.solve(M[np.ix_(inner, inner)], -(q[inner] + M[inner] @ z))
+            np.testing.assert_allclose(lam_c, np.clip(z, lb, ub), atol=1e-12)
         w = M @ lam_c + q
         for i in range(m):  # and it is a solution: w ≥ 0 at lb, ≤ 0 at ub, = 0 inside
-            if lam_c[i] > lb[i] + 1e-9 and lam_c[i] < ub[i] - 1e-9:
+            if lb[i] + 1e-9 < lam_c[i] < ub[i] - 1e-9:
                 assert abs(w[i]) < 1e-9
     assert cnt_c[2] == cnt_p[2] > 100, "the guess held as often, and often"
     assert (cached.key >= 0).sum() > 3, "several modes were cached"

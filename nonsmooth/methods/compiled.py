@@ -164,8 +164,8 @@ def run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
     n = carry.x.shape[0]
     m = carry.lam.shape[0]
     if SCALAR_STEP:  # a compile-time constant: the scalar loops never type box_work (nor its solve)
-        box = kernels.BoxWork(np.empty(0, dtype=np.int64), np.empty((0, 0)), np.empty((0, 1)), np.empty(0),
-                              np.empty(0, dtype=np.int64), np.empty((0, 0, 0)), np.empty((0, 0)), np.empty((0, 1)))
+        box = kernels.BoxWork(np.empty(0, dtype=np.int64), np.empty((0, 0)), np.empty(0), np.empty(0, dtype=np.int64),
+                              np.empty((0, 0, 0)), np.empty((0, 0)), np.empty((0, 1)))
     else:
         box = kernels.box_work(m)
     explicit = np.empty(n)
@@ -190,7 +190,7 @@ def new_work(n: int, m: int) -> Work:
     would make numba optimise the whole linked loop a second time (≈ 1 s of every first compile).
     """
     e = np.empty
-    box = kernels.BoxWork(e(m, dtype=np.int64), e((m, m)), e((m, 1)), e(m), np.full(kernels.MODE_SLOTS, -1, np.int64),
+    box = kernels.BoxWork(e(m, dtype=np.int64), e((m, m)), e(m), np.full(kernels.MODE_SLOTS, -1, np.int64),
                           e((kernels.MODE_SLOTS, m, m)), e((kernels.MODE_SLOTS, m)), e((m, m + 1)))
     return Work(e(n), e(m), e(m, dtype=np.int8), np.zeros(n), e(m), e(n), e(m), e((n, m)), e((m, m)), e((n, n)),
                 e((n, m + 1)), box, e(n), e((n, n)), e((n, m)), e(m), e((m, n)))

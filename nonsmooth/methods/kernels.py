@@ -17,9 +17,10 @@ with per component the branches ``z = lb, w ≥ 0`` (mode ``LOWER``),
   projection ``Π_[lb,ub](−q/M)`` when monotone; otherwise the up-to-three branch
   points, and :func:`select` applies the mode policy).
 * :func:`solve_box` — ``m > 1`` (monotone laws): the previous step's mode is
-  tried first (:func:`solve_in_mode`: one linear solve for the interior
-  components, then the branch conditions are verified), and Lemke's method on
-  the box VI when the guess fails.
+  tried first (:func:`mode_operator`: the interior components' linear solve as
+  an affine map of ``q``, cached per mode when ``M`` is constant; then
+  :func:`holds_by_operator` verifies the branch conditions), and Lemke's method
+  on the box VI when the guess fails.
 * :func:`branch_residual` — the one residual of every loop: per component the
   distance to its nearest branch (:func:`branch_distance`), scaled by ``1 + ‖q‖∞`` (for a monotone law it
   vanishes exactly where :func:`nonsmooth.onestep.natural_residual` does).
@@ -175,63 +176,10 @@ def scalar_candidates(Ms, qs, lb, ub, slb, sub, prev_z, Z):
     return count
 
 
-@_njit
-def solve_in_mode(M, q, lb, ub, guess, z, idx, A, b):
-    """Solve the box VI in the mode ``guess`` and verify it; ``True`` if it holds.
-
-    ``LOWER``/``UPPER`` components are fixed at their bound, the ``INTERIOR``
-    ones solve ``M_II z_I = −(q_I + M_IB z_B)``; the guess holds when every
-    interior ``z_i ∈ [lb_i, ub_i]`` and every bound component's ``w_i`` has the
-    branch's sign (to :func:`zero_tolerance`). ``idx`` (m,), ``A`` (m, m) and
-    ``b`` (m, 1) are the caller's work arrays (no allocation per step).
-    """
-    m = q.shape[0]
-    tol = zero_tolerance(q)
-    nI = 0
-    for i in range(m):
-        if guess[i] == MODE_LOWER:
-            if not np.isfinite(lb[i]):
-                return False
-            z[i] = lb[i]
-        elif guess[i] == MODE_UPPER:
-            if not np.isfinite(ub[i]):
-                return False
-            z[i] = ub[i]
-        else:
-            idx[nI] = i
-            nI += 1
-    if nI > 0:
-        for a in range(nI):
-            i = idx[a]
-            acc = -q[i]
-            for j in range(m):
-                if guess[j] != MODE_INTERIOR:
-                    acc -= M[i, j] * z[j]
-            b[a, 0] = acc
-            for c2 in range(nI):
-                A[a, c2] = M[i, idx[c2]]
-        if not gauss_solve_inplace(A[:nI, :nI], b[:nI]):  # the work arrays' leading block, solved in place
-            return False
-        for a in range(nI):
-            i = idx[a]
-            if not (lb[i] - tol <= b[a, 0] <= ub[i] + tol):
-                return False
-            z[i] = min(max(b[a, 0], lb[i]), ub[i])
-    for i in range(m):
-        if guess[i] == MODE_INTERIOR:
-            continue
-        w = q[i]
-        for j in range(m):
-            w += M[i, j] * z[j]
-        if (guess[i] == MODE_LOWER and w < -tol) or (guess[i] == MODE_UPPER and w > tol):
-            return False
-    return True
-
-
 #: Work arrays of :func:`solve_box` for ``m`` components (:func:`box_work`): the interior index, the interior
 #: system, the previous mode's solution, and the cache of mode operators (:func:`mode_operator`): per slot the
 #: mode's code ``key`` (−1: empty), ``Z`` and ``z0``, and the system's right-hand sides ``R``.
-BoxWork = namedtuple("BoxWork", "idx A b held key Z z0 R")
+BoxWork = namedtuple("BoxWork", "idx A held key Z z0 R")
 
 #: Slots of the mode-operator cache (direct-mapped on the mode's base-3 code).
 MODE_SLOTS = 64
@@ -243,7 +191,7 @@ def box_work(m):
     key = np.empty(MODE_SLOTS, dtype=np.int64)
     for i in range(MODE_SLOTS):
         key[i] = -1
-    return BoxWork(np.empty(m, dtype=np.int64), np.empty((m, m)), np.empty((m, 1)), np.empty(m), key,
+    return BoxWork(np.empty(m, dtype=np.int64), np.empty((m, m)), np.empty(m), key,
                    np.empty((MODE_SLOTS, m, m)), np.empty((MODE_SLOTS, m)), np.empty((m, m + 1)))
 
 
@@ -306,7 +254,11 @@ def mode_operator(M, lb, ub, guess, Z, z0, idx, A, R):
 
 @_njit
 def holds_by_operator(M, q, lb, ub, guess, Z, z0, z):
-    """``z = Z q + z0`` (:func:`mode_operator`), verified as :func:`solve_in_mode` verifies its solve."""
+    """Whether the mode's solution ``z = Z q + z0`` (:func:`mode_operator`) holds; ``z`` filled.
+
+    It holds when every interior ``z_i ∈ [lb_i, ub_i]`` (to :func:`zero_tolerance`; then clipped into
+    the box) and every bound component's ``w_i = (M z + q)_i`` has its branch's sign.
+    """
     m = q.shape[0]
     tol = zero_tolerance(q)
     for i in range(m):
@@ -372,12 +324,12 @@ def scalar_branches(M, q, lb, ub, slb, sub, prev_z, prev_mode, first):
 
 @_njit
 def solve_box(Ms, qs, lb, ub, lam, mode, first, counters, work, constant):
-    """m > 1, monotone: the previous step's mode (:func:`solve_in_mode`), else Lemke on the box VI.
+    """m > 1, monotone: the previous step's mode, else Lemke on the box VI.
 
-    With ``constant`` (the same ``M`` and bounds on every call with this ``work``: an LTI system's steps of
-    size ``h`` with constant bounds) the mode's solution is the cached affine map of ``q``
-    (:func:`mode_operator`, built the first time the mode is tried): a matrix-vector product instead
-    of an elimination per step.
+    The previous mode's solution is its affine map of ``q`` (:func:`mode_operator`), verified by
+    :func:`holds_by_operator`. With ``constant`` (the same ``M`` and bounds on every call with this
+    ``work``: an LTI system's steps of size ``h`` with constant bounds) the map is cached per mode
+    (built the first time the mode is tried): a step is then a matrix-vector product, not an elimination.
 
     Returns ``(solved, ambiguous, pivots)``; ``work``: :func:`box_work` (no allocation per step). Lemke,
     not a search over the neighbouring modes, follows a failed guess: where a step's multipliers form a
@@ -385,7 +337,7 @@ def solve_box(Ms, qs, lb, ub, lam, mode, first, counters, work, constant):
     measured 1.6× faster on the diode bridge picked another λ there (6.4 against 0).
     """
     m = qs.shape[0]
-    idx, A, b, held, key, Z, z0, R = work
+    idx, A, held, key, Z, z0, R = work
     if not first:
         if constant and m <= 39:  # 3^39 < 2^63: the code is exact
             mcode = mode_code(mode)
@@ -393,8 +345,10 @@ def solve_box(Ms, qs, lb, ub, lam, mode, first, counters, work, constant):
             if key[slot] != mcode and key[slot] != -2 - mcode:  # -2 - code: the mode's M_II is singular
                 key[slot] = mcode if mode_operator(Ms, lb, ub, mode, Z[slot], z0[slot], idx, A, R) else -2 - mcode
             ok = key[slot] == mcode and holds_by_operator(Ms, qs, lb, ub, mode, Z[slot], z0[slot], held)
-        else:
-            ok = solve_in_mode(Ms, qs, lb, ub, mode, held, idx, A, b)
+        else:  # this call's M: the operator in slot 0, marked as no mode's for a later constant call
+            key[0] = -1
+            ok = (mode_operator(Ms, lb, ub, mode, Z[0], z0[0], idx, A, R)
+                  and holds_by_operator(Ms, qs, lb, ub, mode, Z[0], z0[0], held))
         if ok:
             for j in range(m):
                 lam[j] = held[j]
