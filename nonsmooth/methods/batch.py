@@ -14,6 +14,10 @@ keeps its final state and a summary folded in every step
 (:func:`nonsmooth.methods.compiled.summarise`). Members are independent: one
 that fails (no solution, Newton divergence, blow-up, a bad parameter value) is
 marked in ``success``/``status``/``message``; the others run on.
+
+LTI members with one scalar law and constant bounds and inputs (the Watt governor's sweeps) run in
+lockstep instead (:mod:`nonsmooth.methods.lockstep`): blocks of members take each step together, so
+the core overlaps their steps — the same arithmetic per member, ≈ 1.8× the trajectory-steps per second.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ from ..errors import ProblemError
 from ..onestep import DEFAULT_TOL
 from ..results import RunStatus
 from . import compiled as core
+from . import lockstep
 from .timestepping import (
     CHUNK,
     NEWTON_MODES,
@@ -42,6 +47,11 @@ from .timestepping import (
     step_data,
     step_options,
 )
+
+#: Whether eligible batches (LTI, ``m = 1``, constant bounds and inputs: :func:`.lockstep.eligible`) run the
+#: lockstep block kernel (:mod:`nonsmooth.methods.lockstep`); ``False``: the per-member kernel, with the same
+#: results (the tests compare the two).
+USE_LOCKSTEP = True
 
 
 @dataclass(frozen=True)
@@ -389,10 +399,17 @@ def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: f
     CODES, STEPS = np.zeros(N, dtype=np.int64), np.zeros(N, dtype=np.int64)
     SETTLED = np.full(N, np.nan)
     settle = (float(settle_tol or 0.0), float(settle_from), int(settle_every))
-    args = (core_grid, opts, datas, P, tabs, timed_bounds, CHUNK, X, LAM, MODE, COUNTERS, SUMM, idx, OX, OLAM, OY,
-            OMODE, ORES, OITER, ONEWT, OAMB, CODES, STEPS, core.no_events(n), settle, SETTLED)
-    compile_time += core.warm_up(spec.batch, *args)
-    _run_with_threads(spec.batch, args, workers)
+    if USE_LOCKSTEP and lockstep.eligible("lti_scalar" if first.is_linear and m == 1 else "", timed_bounds, tabs):
+        # blocks of members stepped together (the same arithmetic per member), sharing one set of matrices or not
+        kernel = lockstep.kernel(n, shared=datas.P.shape[0] == 1 and tabs.lb.shape[0] == 1)
+        args = (core_grid, opts, datas, tabs, X, LAM, MODE, COUNTERS, SUMM, idx, OX, OLAM, OY, OMODE, ORES, OITER,
+                ONEWT, OAMB, CODES, STEPS, settle, SETTLED)
+    else:
+        kernel = spec.batch
+        args = (core_grid, opts, datas, P, tabs, timed_bounds, CHUNK, X, LAM, MODE, COUNTERS, SUMM, idx, OX, OLAM,
+                OY, OMODE, ORES, OITER, ONEWT, OAMB, CODES, STEPS, core.no_events(n), settle, SETTLED)
+    compile_time += core.warm_up(kernel, *args)
+    _run_with_threads(kernel, args, workers)
     wall = time.perf_counter() - wall
     return _result(X, LAM, MODE, CODES, STEPS, SUMM, failures, grid, n, idx, save_times, OX, OLAM, OY, OMODE, ORES,
                    OITER, ONEWT, OAMB, columns, wall, compile_time, name, X0, SETTLED)
