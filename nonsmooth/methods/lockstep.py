@@ -14,7 +14,7 @@ dependent operations —
 — whose latency (≈ 30 ns per Watt step here), not the core's throughput, sets the pace. Here the
 members are taken in *blocks* of :data:`BLOCK` (the block's *lanes*), and every running lane takes step
 ``k`` before any takes step ``k + 1``: the lanes' chains are independent, so the core overlaps them
-(≈ 17 ns per Watt step and core, measured with blocks of 8 to 64 members).
+(≈ 18 ns per Watt step and core with blocks of 8 to 32 members: :data:`BLOCK`).
 
 **Same arithmetic.** Each lane's step is :func:`~nonsmooth.methods.compiled.lti_scalar_run`'s, in the
 same operation order (``acc = c_0[i]``, then ``acc += P[i, j] x_j`` for ``j = 0 … n−1``; ``q = e``, then
@@ -76,10 +76,10 @@ from .compiled import (
 from .kernels import solve_scalar
 from .lowlevel import borrowed
 
-#: Members per block (the lanes), a compile-time constant of a kernel (:func:`kernel`). Watt, N = 10⁴,
-#: two cores: 4 → 0.92e8, 8 → 1.06e8, 16 → 1.07e8, 32 → 1.08e8 trajectory-steps/s (per-member kernel:
-#: 0.6e8); 16 keeps a block's records in the first-level cache for larger ``n`` and leaves fewer members
-#: idle at the end of a small batch's last block.
+#: Members per block (the lanes), a compile-time constant of a kernel (:func:`kernel`). Watt on one core
+#: (ns per trajectory-step; the per-member kernel: 31–37): 1 lane → 36, 2 → 23, 4 → 19.4, 8 → 17.8,
+#: 16 → 17.9, 32 → 18.1, 64 → 21.1 (the block's records, ≈ 0.5 kB a lane for n = 3, outgrow the
+#: first-level cache). 16: the middle of the plateau; on two cores, N = 10⁴: 1.07–1.19e8 trajectory-steps/s.
 BLOCK = 16
 
 #: The per-lane record of a block (:func:`run_block`): one row of floats per lane, its columns named
