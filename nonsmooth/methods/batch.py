@@ -369,8 +369,9 @@ def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: f
     grid = Grid.build(t_span, h)
     idx, save_times = save_indices(grid, 1, t_eval) if t_eval is not None else (np.zeros(0, np.int64), None)
 
+    opts = step_options(first, theta, tol, newton, newton_tol, max_newton)
     t_c = time.perf_counter()
-    spec = specialised_for(first, m)
+    spec = specialised_for(first, m, n=n, max_newton=opts.max_newton)  # a nonlinear model's loop for its (n, m)
     compile_time = time.perf_counter() - t_c
     timed_bounds = spec.tabulate is not None
     tabs = _member_tables(systems, m, grid, timed_bounds)
@@ -378,7 +379,6 @@ def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: f
         s, grid, theta, np.ascontiguousarray(s.law_arrays(m, grid.t0).sign, float), m)), _array_key))
     P = np.ascontiguousarray(columns["args"]) if "args" in columns else np.array(
         [np.empty(0) if s.args is None else s.args for s in systems], dtype=float).reshape(N, -1)
-    opts = step_options(first, theta, tol, newton, newton_tol, max_newton)
     core_grid = core.StepGrid(float(grid.t0), float(grid.h), float(grid.t1), int(grid.n_steps))
 
     S = idx.size
