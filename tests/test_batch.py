@@ -8,19 +8,26 @@ import nonsmooth as ns
 numba_models = pytest.importorskip("numba_models")
 
 
+def member_matches(batch, i, r, atol):
+    """Member ``i`` of ``batch`` against ``simulate``'s result ``r`` for it alone: final state, summaries."""
+    assert batch.success[i] and r.success
+    np.testing.assert_allclose(batch.x_final[i], r.x[-1], rtol=0, atol=atol)
+    np.testing.assert_allclose(batch.lam_final[i], r.lam[-1], rtol=0, atol=atol)
+    np.testing.assert_allclose(batch.x_min[i], r.x[1:].min(axis=0), rtol=0, atol=atol)
+    np.testing.assert_allclose(batch.x_max[i], r.x[1:].max(axis=0), rtol=0, atol=atol)
+    switched = np.any(r.mode[2:] != r.mode[1:-1], axis=1)
+    assert batch.n_switches[i] == int(switched.sum())
+    interior = np.any(r.mode[1:] == ns.results.MODE_INTERIOR, axis=1)
+    assert batch.sliding_fraction[i] == pytest.approx(interior.mean(), abs=1e-12)
+    if interior.any():
+        assert batch.first_arrival[i] == pytest.approx(r.t[1:][interior][0], abs=1e-12)
+    else:
+        assert np.isnan(batch.first_arrival[i])
+
+
 def _members_match(batch, runs, atol):
     for i, r in enumerate(runs):
-        assert batch.success[i] and r.success
-        np.testing.assert_allclose(batch.x_final[i], r.x[-1], rtol=0, atol=atol)
-        np.testing.assert_allclose(batch.lam_final[i], r.lam[-1], rtol=0, atol=atol)
-        np.testing.assert_allclose(batch.x_min[i], r.x[1:].min(axis=0), rtol=0, atol=atol)
-        np.testing.assert_allclose(batch.x_max[i], r.x[1:].max(axis=0), rtol=0, atol=atol)
-        switched = np.any(r.mode[2:] != r.mode[1:-1], axis=1)
-        assert batch.n_switches[i] == int(switched.sum())
-        interior = np.any(r.mode[1:] == ns.results.MODE_INTERIOR, axis=1)
-        assert batch.sliding_fraction[i] == pytest.approx(interior.mean(), abs=1e-12)
-        if interior.any():
-            assert batch.first_arrival[i] == pytest.approx(r.t[1:][interior][0], abs=1e-12)
+        member_matches(batch, i, r, atol)
 
 
 @pytest.mark.parametrize("name", ["watt", "chua", "stiction"])

@@ -7,6 +7,7 @@ and by parameters (per-member matrices, some members diverging, some taking the 
 
 import numpy as np
 import pytest
+from test_batch import member_matches
 
 import nonsmooth as ns
 from nonsmooth.methods import batch as batch_module
@@ -54,20 +55,8 @@ def assert_same_batches(a, b):
 def assert_member_is_simulate(batch, i, run, atol=1e-12):
     """Member ``i`` of ``batch`` (run with t_eval) against ``simulate`` of it alone, full and at t_eval."""
     full, at_eval = run
-    assert batch.success[i] and full.success
-    np.testing.assert_allclose(batch.x_final[i], full.x[-1], rtol=0, atol=atol)
-    np.testing.assert_allclose(batch.lam_final[i], full.lam[-1], rtol=0, atol=atol)
+    member_matches(batch, i, full, atol)
     np.testing.assert_array_equal(batch.mode_final[i], full.mode[-1])
-    np.testing.assert_allclose(batch.x_min[i], full.x[1:].min(axis=0), rtol=0, atol=atol)
-    np.testing.assert_allclose(batch.x_max[i], full.x[1:].max(axis=0), rtol=0, atol=atol)
-    switched = np.any(full.mode[2:] != full.mode[1:-1], axis=1)
-    assert batch.n_switches[i] == int(switched.sum())
-    interior = np.any(full.mode[1:] == ns.results.MODE_INTERIOR, axis=1)
-    assert batch.sliding_fraction[i] == pytest.approx(interior.mean(), abs=1e-12)
-    if interior.any():
-        assert batch.first_arrival[i] == pytest.approx(full.t[1:][interior][0], abs=1e-12)
-    else:
-        assert np.isnan(batch.first_arrival[i])
     np.testing.assert_allclose(batch.x[i], at_eval.x, rtol=0, atol=atol)
 
 
