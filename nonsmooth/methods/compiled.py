@@ -105,7 +105,7 @@ LINEARISATION = 13
 # Slots: bound per model by :func:`specialise` (placeholders here, never called as such).
 USER_F = USER_JAC_F = USER_G = USER_JAC_G = USER_GMAT = None
 F = JAC_F = GOUT = JAC_G = GMAT = GLAM = JAC_GLAM = FD_TARGET = LINEARISE = BEGIN = OUTPUT = None
-EVENTS = EVENT_HEAD = EVENT_TAIL = CHECK_EVENTS = ONCE_HOLDS = STEP_LOOP = None
+EVENTS = EVENT_HEAD = EVENT_TAIL = CHECK_EVENTS = ONCE_HOLDS = STEP_LOOP = MAKE_WORK = None
 HAS_ARGS = LINEAR = CONSTANT_G = False
 #: The number of states and of law components when the loop is compiled for them (a nonlinear model: its
 #: functions fix them), else 0 (read from the arrays). Compile-time constants: LLVM unrolls the small loops.
@@ -159,10 +159,22 @@ def run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
 
     ``summ`` (see :func:`summarise`) is updated after every step when it is not empty; the user events
     ``ev`` (:data:`EventState`) are evaluated after every step when there are any (:func:`check_events`).
-    The work arrays are allocated here and the steps run in :func:`steps`, which borrows them.
+    The work arrays are allocated here (:func:`make_work`) and the steps run in :func:`steps`, which
+    borrows them. (The one-trajectory driver calls :func:`steps` directly with work made by the same
+    :func:`make_work` from Python: this wrapper would make numba optimise the whole linked loop a second
+    time, ≈ 1 s of every first compile.)
     """
-    n = carry.x.shape[0]
-    m = carry.lam.shape[0]
+    return STEP_LOOP(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev,
+                     MAKE_WORK(carry.x.shape[0], carry.lam.shape[0]))
+
+
+#: The step loop's work arrays (:func:`make_work`): the iterate, the step's problem, and the model's values
+#: ``f``, ``∂f/∂x``, ``G``, ``g``, ``∂g/∂x`` at the iterate (:func:`~nonsmooth.methods.lowlevel.fill`).
+Work = namedtuple("Work", "xi lam_i mode_i explicit y x_free qs H M J rhs box fx Jf Gx gv gx")
+
+
+def make_work(n, m):
+    """:data:`Work` for ``n`` states and ``m`` law components (``explicit`` zero, the rest uninitialised)."""
     if SCALAR_STEP:  # a compile-time constant: the scalar loops never type box_work (nor its solve)
         box = kernels.BoxWork(np.empty(0, dtype=np.int64), np.empty((0, 0)), np.empty(0), np.empty(0, dtype=np.int64),
                               np.empty((0, 0, 0)), np.empty((0, 0)), np.empty((0, 1)))
@@ -171,29 +183,9 @@ def run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
     explicit = np.empty(n)
     for i in range(n):
         explicit[i] = 0.0
-    work = Work(np.empty(n), np.empty(m), np.empty(m, dtype=np.int8), explicit, np.empty(m), np.empty(n),
+    return Work(np.empty(n), np.empty(m), np.empty(m, dtype=np.int8), explicit, np.empty(m), np.empty(n),
                 np.empty(m), np.empty((n, m)), np.empty((m, m)), np.empty((n, n)), np.empty((n, m + 1)), box,
                 np.empty(n), np.empty((n, n)), np.empty((n, m)), np.empty(m), np.empty((m, n)))
-    return STEP_LOOP(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev, work)
-
-
-#: The step loop's work arrays (allocated by :func:`run`, or by :func:`new_work` for a call from Python): the
-#: iterate, the step's problem, and the model's values ``f``, ``∂f/∂x``, ``G``, ``g``, ``∂g/∂x`` at the
-#: iterate (:func:`~nonsmooth.methods.lowlevel.fill`).
-Work = namedtuple("Work", "xi lam_i mode_i explicit y x_free qs H M J rhs box fx Jf Gx gv gx")
-
-
-def new_work(n: int, m: int) -> Work:
-    """:data:`Work` for ``n`` states and ``m`` law components, allocated in Python (what :func:`run` makes).
-
-    The one-trajectory driver calls :func:`steps` with it directly: a compiled wrapper that allocated it
-    would make numba optimise the whole linked loop a second time (≈ 1 s of every first compile).
-    """
-    e = np.empty
-    box = kernels.BoxWork(e(m, dtype=np.int64), e((m, m)), e(m), np.full(kernels.MODE_SLOTS, -1, np.int64),
-                          e((kernels.MODE_SLOTS, m, m)), e((kernels.MODE_SLOTS, m)), e((m, m + 1)))
-    return Work(e(n), e(m), e(m, dtype=np.int8), np.zeros(n), e(m), e(n), e(m), e((n, m)), e((m, m)), e((n, n)),
-                e((n, m + 1)), box, e(n), e((n, n)), e((n, m)), e(m), e((m, n)))
 
 
 def steps(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev, work):
@@ -717,9 +709,9 @@ def tabulate_bounds(times, p, lb, ub):
 USER_LB = USER_UB = None
 RUN = TABULATE = DATA_OF = BATCH_MEMBERS = None
 
-#: What :func:`specialise` returns: the one-trajectory loop (called with a trailing :func:`new_work` when
-#: ``needs_work``), the bounds tabulator (or None), the batch kernel.
-Specialised = namedtuple("Specialised", "loop tabulate batch needs_work")
+#: What :func:`specialise` returns: the one-trajectory loop, the bounds tabulator (or None), the batch kernel,
+#: and the compiled :func:`make_work` whose result the loop takes last (None: the scalar LTI loop takes none).
+Specialised = namedtuple("Specialised", "loop tabulate batch make_work")
 
 
 @numba.njit(cache=True)
@@ -996,6 +988,7 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
     g["EVENTS"] = chain
     g["CHECK_EVENTS"] = _bind(check_events, g, "check_events", tag, cache)
     if kind != "lti_scalar":
+        g["MAKE_WORK"] = _bind(make_work, g, "make_work", tag, cache)
         g["STEP_LOOP"] = _bind(steps, g, "steps", tag, cache)
     g["RUN"] = _bind(lti_scalar_run if kind == "lti_scalar" else run, g, "run", tag, cache)
     loop = g["RUN"] if kind == "lti_scalar" else g["STEP_LOOP"]
@@ -1004,7 +997,7 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
     g["DATA_OF"] = _bind(lti_data_of if kind != "nonlinear" else nonlinear_data_of, g, "data_of", tag, cache)
     g["BATCH_MEMBERS"] = _bind(batch_members, g, "batch_members", tag, cache, parallel=True)
     batch = _bind(run_batch, g, "run_batch", tag, cache)  # compiled on its first call only
-    _SPECIALISED[tag] = Specialised(loop, tabulate, batch, kind != "lti_scalar")
+    _SPECIALISED[tag] = Specialised(loop, tabulate, batch, g["MAKE_WORK"])
     return _SPECIALISED[tag]
 
 

@@ -535,9 +535,9 @@ def _run_compiled(system, x0, grid, opts, rec, m, events, k_end, deadline):
     buffer has been drained.
     """
     t_c = time.perf_counter()
-    loop, tabulate, _, needs_work = specialised_for(system, m, events.compiled if events else (), n=x0.size,
-                                                    max_newton=opts.max_newton)
-    work = (core.new_work(x0.size, m),) if needs_work else ()
+    loop, tabulate, _, make_work = specialised_for(system, m, events.compiled if events else (), n=x0.size,
+                                                   max_newton=opts.max_newton)
+    work = (make_work(x0.size, m),) if make_work is not None else ()
     tables = StepTables(system, m, grid, tabulate)
     data = step_data(system, grid, opts.theta, tables.sign, m)
     p = np.empty(0) if system.args is None else np.ascontiguousarray(system.args, dtype=float)
