@@ -33,7 +33,7 @@ def kernels_used(monkeypatch):
 
 
 def per_member_path(monkeypatch, **kwargs):
-    """``simulate_batch`` through the per-member kernel (compiled.batch_members), for comparison."""
+    """``simulate_batch`` through the per-member kernel (compiled.run_batch), for comparison."""
     monkeypatch.setattr(batch_module, "USE_LOCKSTEP", False)
     try:
         return ns.simulate_batch(**kwargs)

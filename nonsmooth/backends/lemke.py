@@ -51,6 +51,7 @@ arrays, no Python objects):
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -219,7 +220,7 @@ def _product(A, B):
 
 
 def _product_loops(A, B):
-    out = np.zeros((A.shape[0], B.shape[1]))
+    out = _zeros_2d(A.shape[0], B.shape[1])
     for i in range(A.shape[0]):
         for k in range(A.shape[1]):
             a = A[i, k]
@@ -272,7 +273,9 @@ def _refine(T, A, basis, q):
 def _refine_loops(T, A, basis, q):
     n = q.shape[0]
     rhs = 2 * n + 1
-    res = q.copy()
+    res = np.empty(n)
+    for k in range(n):
+        res[k] = q[k]
     for i in range(n):
         xi = T[i, rhs]
         v = basis[i]
@@ -283,6 +286,74 @@ def _refine_loops(T, A, basis, q):
         for k in range(n):
             acc += T[i, k] * res[k]
         T[i, rhs] += acc
+
+
+def _first_row(q):
+    """The row where ``z₀`` enters: the most negative ``qᵢ``, exact ties to the largest index; −1 when ``q ≥ 0``."""
+    n = q.shape[0]
+    if n == 0 or q.min() >= 0.0:
+        return -1
+    return int(n - 1 - q[::-1].argmin())
+
+
+def _first_row_loops(q):
+    r = -1
+    best = 0.0
+    for i in range(q.shape[0]):
+        if q[i] < 0.0 and q[i] <= best:
+            best = q[i]
+            r = i
+    return r
+
+
+def _zeros(n):
+    """``np.zeros(n)``."""
+    return np.zeros(n)
+
+
+def _zeros_loops(n):
+    out = np.empty(n)
+    for i in range(n):
+        out[i] = 0.0
+    return out
+
+
+def _zeros_2d(n, k):
+    """``np.zeros((n, k))``."""
+    return np.zeros((n, k))
+
+
+def _zeros_2d_loops(n, k):
+    out = np.empty((n, k))
+    for i in range(n):
+        for j in range(k):
+            out[i, j] = 0.0
+    return out
+
+
+def _leading_columns(T, k):
+    """A copy of ``T[:, :k]``."""
+    return T[:, :k].copy()
+
+
+def _leading_columns_loops(T, k):
+    out = np.empty((T.shape[0], k))
+    for i in range(T.shape[0]):
+        for j in range(k):
+            out[i, j] = T[i, j]
+    return out
+
+
+def _identity_basis(n):
+    """``np.arange(n)``: the ``w`` variables basic."""
+    return np.arange(n)
+
+
+def _identity_basis_loops(n):
+    out = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        out[i] = i
+    return out
 
 
 def lemke_kernel(M, q, max_pivots):
@@ -313,16 +384,16 @@ def lemke_kernel(M, q, max_pivots):
     basic solution gets one step of iterative refinement (:func:`_refine`).
     """
     n = q.shape[0]
-    z = np.zeros(n)
-    if n == 0 or q.min() >= 0.0:
+    z = _zeros(n)
+    r = _first_row(q)
+    if r < 0:
         return z, 0, 0
     z0 = 2 * n
-    T = np.zeros((n, 2 * n + 2))
+    T = _zeros_2d(n, 2 * n + 2)
     _fill_tableau(T, M, q)
-    A = T[:, :z0 + 1].copy()  # [I | −M | −e], for the final refinement
-    basis = np.arange(n)
+    A = _leading_columns(T, z0 + 1)  # [I | −M | −e], for the final refinement
+    basis = _identity_basis(n)
     rows = np.empty(n, dtype=np.int64)
-    r = n - 1 - q[::-1].argmin()
     entering = z0
     pivots = 0
     code = PIVOT_CAP
@@ -355,17 +426,18 @@ def box_reduction(M, lb, ub):
     per-component rules). Size ``n = m + #(both bounds finite) + #(both infinite)``.
     """
     m = lb.shape[0]
-    extra = np.full(m, -1, dtype=np.int64)
+    extra = np.empty(m, dtype=np.int64)
     n = m
     for i in range(m):
+        extra[i] = -1
         if np.isfinite(lb[i]) == np.isfinite(ub[i]):  # doubly bounded or free: a second unknown
             extra[i] = n
             n += 1
-    R = np.zeros((n, m))
-    P = np.zeros((m, n))
-    N = np.zeros((n, n))
-    c = np.zeros(n)
-    z_base = np.zeros(m)
+    R = _zeros_2d(n, m)
+    P = _zeros_2d(m, n)
+    N = _zeros_2d(n, n)
+    c = _zeros(n)
+    z_base = _zeros(m)
     for i in range(m):
         lo = np.isfinite(lb[i])
         hi = np.isfinite(ub[i])
@@ -388,7 +460,7 @@ def box_reduction(M, lb, ub):
             R[i, i] = 1.0
             R[e, i] = -1.0
     M_lcp = _product_plus(R, _product(M, P), N)
-    q_off = _affine(R, _affine(M, z_base, np.zeros(m)), c)
+    q_off = _affine(R, _affine(M, z_base, _zeros(m)), c)
     return M_lcp, R, q_off, P, z_base
 
 
@@ -410,19 +482,27 @@ def lemke_box_kernel(M, q, lb, ub, max_pivots):
 _JIT: dict = {}
 
 
+def _typed_as(impl):
+    """An overload's typing function returning ``impl`` for any argument types, with ``impl``'s signature."""
+    @functools.wraps(impl)
+    def typing(*args):
+        return impl
+    return typing
+
+
 def _jit(name: str):
     """The numba-compiled kernel ``name``, built once (helpers registered as jitable)."""
     if not _JIT:
         import numba
         from numba.extending import overload, register_jitable
 
-        overload(_pivot)(lambda T, r, c: _pivot_loops)
-        overload(_ratio_row)(lambda T, c, basis, rows: _ratio_row_loops)
-        overload(_refine)(lambda T, A, basis, q: _refine_loops)
-        overload(_fill_tableau)(lambda T, M, q: _fill_tableau_loops)
-        overload(_product)(lambda A, B: _product_loops)
-        overload(_product_plus)(lambda A, B, C: _product_plus_loops)
-        overload(_affine)(lambda A, x, c: _affine_loops)
+        for numpy_form, loops in ((_pivot, _pivot_loops), (_ratio_row, _ratio_row_loops), (_refine, _refine_loops),
+                                  (_fill_tableau, _fill_tableau_loops), (_product, _product_loops),
+                                  (_product_plus, _product_plus_loops), (_affine, _affine_loops),
+                                  (_first_row, _first_row_loops), (_zeros, _zeros_loops),
+                                  (_zeros_2d, _zeros_2d_loops), (_leading_columns, _leading_columns_loops),
+                                  (_identity_basis, _identity_basis_loops)):
+            overload(numpy_form)(_typed_as(loops))
         for helper in (_lex_min_row, lemke_kernel, box_reduction, lemke_affine_kernel):
             register_jitable(helper)
         for fn in (lemke_kernel, lemke_affine_kernel, lemke_box_kernel):

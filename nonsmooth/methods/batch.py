@@ -1,8 +1,9 @@
 r"""Batches: many trajectories of one system family at once, on every core.
 
 ``simulate_batch`` runs the compiled step core of :mod:`nonsmooth.methods.compiled`
-— the very loop ``simulate`` runs for one trajectory — once per member, in a
-``numba.prange`` over members (diffrax's ``vmap`` of a single solve, in numba).
+— the very loop ``simulate`` runs for one trajectory — once per member, ranges of
+members on threads (diffrax's ``vmap`` of a single solve, in numba; the kernel is compiled ``nogil``,
+so the threads run it on every core at once, :func:`_run_on_threads`).
 Members differ by their initial state and their parameters: for a registered
 problem, ``params={name: (N,) values}`` builds each member's system from the
 problem's function (its own default ``x0`` too, e.g. the drill's γ0
@@ -343,6 +344,7 @@ def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: f
     tol, newton_tol = positive(tol, "tol"), positive(newton_tol, "newton_tol")
     max_newton = positive_int(max_newton, "max_newton")
     settle_every = positive_int(settle_every, "settle_every")
+    workers = None if workers is None else positive_int(workers, "workers")
     if settle_tol is not None:
         settle_tol = positive(settle_tol, "settle_tol")
         if t_eval is not None:
@@ -408,8 +410,9 @@ def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: f
         kernel = spec.batch
         args = (core_grid, opts, datas, P, tabs, timed_bounds, CHUNK, X, LAM, MODE, COUNTERS, SUMM, idx, OX, OLAM,
                 OY, OMODE, ORES, OITER, ONEWT, OAMB, CODES, STEPS, core.no_events(n), settle, SETTLED)
-    compile_time += core.warm_up(kernel, *args)
-    _run_with_threads(kernel, args, workers)
+    align = lockstep.BLOCK if kernel is not spec.batch else 1
+    compile_time += core.warm_up(kernel, 0, 0, *args)
+    _run_on_threads(kernel, args, N, workers, align)
     wall = time.perf_counter() - wall
     return _result(X, LAM, MODE, CODES, STEPS, SUMM, failures, grid, n, idx, save_times, OX, OLAM, OY, OMODE, ORES,
                    OITER, ONEWT, OAMB, columns, wall, compile_time, name, X0, SETTLED)
@@ -451,19 +454,33 @@ def _member_tables(systems, m, grid, timed_bounds):
     return _stack(_dedup(_per_unique(same_inputs, tables_of), _array_key))
 
 
-def _run_with_threads(kernel, args, workers):
+#: Ranges of members per thread: enough for the threads to even out members of unequal cost (a member that
+#: fails or settles early), few enough that the call's overhead (≈ 50 µs to read the arguments) stays small.
+RANGES_PER_THREAD = 8
+
+
+def _run_on_threads(kernel, args, N, workers, align):
+    """``kernel(lo, hi, *args)`` over the members ``0 ≤ i < N`` on ``workers`` threads (default: the cores).
+
+    The kernel is compiled ``nogil``: each thread runs machine code on its own range of members while the
+    others do. The ranges are multiples of ``align`` members (the lockstep kernel's block) and are taken by
+    the threads as they become free. ``workers=1`` (or one range) runs on the calling thread.
+    """
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
     import numba
 
-    if workers is None:
-        kernel(*args)
+    default = min(numba.config.NUMBA_NUM_THREADS, os.cpu_count() or 1)
+    workers = default if workers is None else workers
+    size = max(align, -(-N // (workers * RANGES_PER_THREAD * align)) * align)
+    ranges = [(lo, min(N, lo + size)) for lo in range(0, N, size)]
+    if workers == 1 or len(ranges) == 1:
+        kernel(0, N, *args)
         return
-    workers = positive_int(workers, "workers")
-    previous = numba.get_num_threads()
-    numba.set_num_threads(min(int(workers), numba.config.NUMBA_NUM_THREADS))
-    try:
-        kernel(*args)
-    finally:
-        numba.set_num_threads(previous)
+    with ThreadPoolExecutor(max_workers=min(workers, len(ranges))) as pool:
+        for future in [pool.submit(kernel, lo, hi, *args) for lo, hi in ranges]:
+            future.result()
 
 
 def _result(X, LAM, MODE, CODES, STEPS, SUMM, failures, grid, n, idx, save_times, OX, OLAM, OY, OMODE, ORES, OITER,

@@ -8,7 +8,7 @@ diffrax's ``loop`` over a named state)::
     update:    x^{i+1} = x_free + H λ
 
 repeated until Newton converges (once for LTI systems), then the finiteness
-checks, the residual check and the recording — in one place, :func:`run`.
+checks, the residual check and the recording — in one place, :func:`steps`.
 
 Providers:
 
@@ -33,16 +33,16 @@ that name, the signature and this file's timestamp: the first process on a
 machine compiles (seconds), every later one loads. Parameters ``p`` are data
 (an array argument), so a new parameter value never compiles anything.
 
-**No reference counting, no allocation in a step.** :func:`run` allocates the work arrays and calls
-:func:`steps`, which borrows every array it is given (:func:`~nonsmooth.methods.lowlevel.borrowed`:
+**No reference counting, no allocation in a step.** The work arrays are allocated before the loop
+(:func:`make_work`) and :func:`steps` borrows every array it is given (:func:`~nonsmooth.methods.lowlevel.borrowed`:
 numba's atomic reference counts cost the drill's loop a third of its time); the model's values are
 copied into work arrays (:func:`~nonsmooth.methods.lowlevel.fill`), so a model written with tuples
 allocates nothing per Newton iteration.
 
-:func:`lti_scalar_run` is the measured special case of :func:`run` for LTI
+:func:`lti_scalar_run` is the measured special case of :func:`steps` for LTI
 systems with ``m = 1`` (scalars instead of length-one arrays: 44 vs 276 ns per
-saved Watt step). :func:`run_batch` maps the loop over the members of a batch
-with ``prange`` (:mod:`nonsmooth.methods.batch`).
+saved Watt step). :func:`run_batch` maps the loop over a range of the members of a batch, compiled
+``nogil`` for the threads of :mod:`nonsmooth.methods.batch`.
 """
 
 from __future__ import annotations
@@ -88,7 +88,7 @@ EventState = namedtuple("EventState", "old new direction terminal count k which 
 
 COUNT_POS, COUNT_HAVE_MODE, COUNT_GUESS_HELD, COUNT_LEMKE = 0, 1, 2, 3
 
-#: Outcome codes of :func:`run` (mapped to statuses by ``timestepping.OUTCOMES``). ``EVENTS_PENDING``: the
+#: Outcome codes of :func:`steps` (mapped to statuses by ``timestepping.OUTCOMES``). ``EVENTS_PENDING``: the
 #: step ``step - 1`` found a terminal event, or the event buffer is nearly full; the driver drains the buffer
 #: and, unless a terminal event ends the run, calls the loop again from ``step``.
 OK, NO_SOLUTION, RESIDUAL, SINGULAR, NEWTON, NONFINITE_STATE, NONFINITE_MODEL = 0, 1, 2, 3, 4, 5, 6
@@ -106,6 +106,8 @@ LINEARISATION = 13
 USER_F = USER_JAC_F = USER_G = USER_JAC_G = USER_GMAT = None
 F = JAC_F = GOUT = JAC_G = GMAT = GLAM = JAC_GLAM = FD_TARGET = LINEARISE = BEGIN = OUTPUT = None
 EVENTS = EVENT_HEAD = EVENT_TAIL = CHECK_EVENTS = ONCE_HOLDS = STEP_LOOP = MAKE_WORK = None
+#: :func:`~nonsmooth.methods.kernels.box_work`: the compiled one in compiled code, its Python function in Python.
+BOX_WORK = kernels.box_work
 HAS_ARGS = LINEAR = CONSTANT_G = False
 #: The number of states and of law components when the loop is compiled for them (a nonlinear model: its
 #: functions fix them), else 0 (read from the arrays). Compile-time constants: LLVM unrolls the small loops.
@@ -154,32 +156,22 @@ def summarise(t, x, switched, interior, summ):
         summ[SUMM_MIN + n + i] = max(summ[SUMM_MIN + n + i], x[i])
 
 
-def run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
-    """Steps ``k0 ≤ k < k1``; returns ``(code, step)`` (``code == OK`` and ``step = k1`` when all succeeded).
-
-    ``summ`` (see :func:`summarise`) is updated after every step when it is not empty; the user events
-    ``ev`` (:data:`EventState`) are evaluated after every step when there are any (:func:`check_events`).
-    The work arrays are allocated here (:func:`make_work`) and the steps run in :func:`steps`, which
-    borrows them. (The one-trajectory driver calls :func:`steps` directly with work made by the same
-    :func:`make_work` from Python: this wrapper would make numba optimise the whole linked loop a second
-    time, ≈ 1 s of every first compile.)
-    """
-    return STEP_LOOP(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev,
-                     MAKE_WORK(carry.x.shape[0], carry.lam.shape[0]))
-
-
 #: The step loop's work arrays (:func:`make_work`): the iterate, the step's problem, and the model's values
 #: ``f``, ``∂f/∂x``, ``G``, ``g``, ``∂g/∂x`` at the iterate (:func:`~nonsmooth.methods.lowlevel.fill`).
 Work = namedtuple("Work", "xi lam_i mode_i explicit y x_free qs H M J rhs box fx Jf Gx gv gx")
 
 
 def make_work(n, m):
-    """:data:`Work` for ``n`` states and ``m`` law components (``explicit`` zero, the rest uninitialised)."""
+    """:data:`Work` for ``n`` states and ``m`` law components (``explicit`` zero, the rest uninitialised).
+
+    Compiled into :func:`run_batch`; run as Python (its numpy calls, ``BOX_WORK`` bound to the Python
+    :func:`~nonsmooth.methods.kernels.box_work`) by the one-trajectory driver — one source for both.
+    """
     if SCALAR_STEP:  # a compile-time constant: the scalar loops never type box_work (nor its solve)
         box = kernels.BoxWork(np.empty(0, dtype=np.int64), np.empty((0, 0)), np.empty(0), np.empty(0, dtype=np.int64),
                               np.empty((0, 0, 0)), np.empty((0, 0)), np.empty((0, 1)))
     else:
-        box = kernels.box_work(m)
+        box = BOX_WORK(m)
     explicit = np.empty(n)
     for i in range(n):
         explicit[i] = 0.0
@@ -189,7 +181,13 @@ def make_work(n, m):
 
 
 def steps(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev, work):
-    """The steps of :func:`run`, every array borrowed (:func:`~nonsmooth.methods.lowlevel.borrowed`)."""
+    """Steps ``k0 ≤ k < k1``; returns ``(code, step)`` (``code == OK`` and ``step = k1`` when all succeeded).
+
+    ``summ`` (see :func:`summarise`) is updated after every step when it is not empty; the user events
+    ``ev`` (:data:`EventState`) are evaluated after every step when there are any (:func:`check_events`).
+    ``work`` is :func:`make_work`'s (the one-trajectory driver makes it in Python, :func:`run_batch` per
+    member); every array is borrowed (:func:`~nonsmooth.methods.lowlevel.borrowed`).
+    """
     data, p, tab, carry, rec, summ, ev, work = (borrowed(data), borrowed(p), borrowed(tab), borrowed(carry),
                                                 borrowed(rec), borrowed(summ), borrowed(ev), borrowed(work))
     x, lam, mode, counters = carry
@@ -413,7 +411,7 @@ def lti_output(tk1, r, x, lam, p, data, te, work):
 
 
 def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
-    """:func:`run` for an LTI system with ``m = 1``: the multiplier, mode and bounds held as scalars.
+    """:func:`steps` for an LTI system with ``m = 1``: the multiplier, mode and bounds held as scalars.
 
     The measured special case of the skeleton (same step, same solve
     :func:`~nonsmooth.methods.kernels.solve_scalar`, same checks, same outcome
@@ -707,10 +705,12 @@ def tabulate_bounds(times, p, lb, ub):
 
 
 USER_LB = USER_UB = None
-RUN = TABULATE = DATA_OF = BATCH_MEMBERS = None
+RUN = TABULATE = DATA_OF = None
+#: Whether the batch calls :func:`steps` with work arrays (every kind but ``lti_scalar``: its ``RUN`` takes none).
+WORK_ARGUMENT = True
 
 #: What :func:`specialise` returns: the one-trajectory loop, the bounds tabulator (or None), the batch kernel,
-#: and the compiled :func:`make_work` whose result the loop takes last (None: the scalar LTI loop takes none).
+#: and :func:`make_work` as Python, whose result the loop takes last (None: the scalar LTI loop takes none).
 Specialised = namedtuple("Specialised", "loop tabulate batch make_work")
 
 
@@ -761,53 +761,51 @@ def tables_from(tab, offset):
     return Tables(lb[ob:], ub[ob:], slb[ob:], sub[ob:], a[oa:], e[oa:])
 
 
-def run_batch(grid, opts, datas, P, tabs, timed_bounds, chunk, X, LAM, MODE, COUNTERS, SUMM, rec_idx, OX, OLAM,
-              OY, OMODE, ORES, OITER, ONEWT, OAMB, CODES, STEPS, ev, settle, SETTLED):
-    """:func:`run` for every member ``i`` (a ``prange``): its own state, parameters, tables and records.
+def run_batch(lo, hi, grid, opts, datas, P, tabs, timed_bounds, chunk, X, LAM, MODE, COUNTERS, SUMM, rec_idx, OX,
+              OLAM, OY, OMODE, ORES, OITER, ONEWT, OAMB, CODES, STEPS, ev, settle, SETTLED):
+    """The step loop for the members ``lo ≤ i < hi``: each its own state, parameters, tables and records.
 
-    ``ev`` is :func:`no_events` (members have no user events; shared, never written).
+    Compiled ``nogil``: :func:`nonsmooth.methods.batch.simulate_batch` runs ranges of members on threads
+    (one compiled function, no ``prange``: numba's parallel lowering made every batch's first compile
+    re-optimise the whole loop twice more). ``ev`` is :func:`no_events` (members have no user events;
+    shared, never written).
 
     ``tabs`` holds the members' tables stacked on a leading axis (length 1 when shared). With
     ``timed_bounds`` the law's numba bounds are tabulated per member, ``chunk`` steps at a time, with
     the member's parameters — as the one-trajectory driver does — so every member's arithmetic is
-    that of :func:`run` on its own.
+    that of the one-trajectory loop on its own.
 
     ``settle = (tol, t_from, every)``: with ``tol > 0`` a member stops at the end of a segment of
     ``every`` steps that started at ``t ≥ t_from`` and over which its state moved by at most
     ``tol (1 + ‖x‖∞)`` (max norm); ``SETTLED[i]`` is then that time (left NaN otherwise).
     """
-    # Borrowed (lowlevel.borrowed) here, outside the prange: the members share datas, tabs and P, and counting
-    # references to them from every core would make the cores fight over the cache lines of the counts.
-    return BATCH_MEMBERS(grid, opts, borrowed(datas), borrowed(P), borrowed(tabs), timed_bounds, chunk, borrowed(X),
-                         borrowed(LAM), borrowed(MODE), borrowed(COUNTERS), borrowed(SUMM), borrowed(rec_idx),
-                         borrowed(OX), borrowed(OLAM), borrowed(OY), borrowed(OMODE), borrowed(ORES), borrowed(OITER),
-                         borrowed(ONEWT), borrowed(OAMB), borrowed(CODES), borrowed(STEPS), borrowed(ev), settle,
-                         borrowed(SETTLED))
-
-
-def batch_members(grid, opts, datas, P, tabs, timed_bounds, chunk, X, LAM, MODE, COUNTERS, SUMM, rec_idx, OX, OLAM,
-                  OY, OMODE, ORES, OITER, ONEWT, OAMB, CODES, STEPS, ev, settle, SETTLED):
-    """The ``prange`` over the members of :func:`run_batch` (its arguments borrowed)."""
-    N = X.shape[0]
+    # Borrowed (lowlevel.borrowed): the threads share datas, tabs and P, and counting references to them from
+    # every core would make the cores fight over the cache lines of the counts.
+    (datas, P, tabs, X, LAM, MODE, COUNTERS, SUMM, rec_idx, OX, OLAM, OY, OMODE, ORES, OITER, ONEWT, OAMB, CODES,
+     STEPS, ev, SETTLED) = (borrowed(datas), borrowed(P), borrowed(tabs), borrowed(X), borrowed(LAM), borrowed(MODE),
+                            borrowed(COUNTERS), borrowed(SUMM), borrowed(rec_idx), borrowed(OX), borrowed(OLAM),
+                            borrowed(OY), borrowed(OMODE), borrowed(ORES), borrowed(OITER), borrowed(ONEWT),
+                            borrowed(OAMB), borrowed(CODES), borrowed(STEPS), borrowed(ev), borrowed(SETTLED))
     n = X.shape[1]
     m = LAM.shape[1]
     t0, h, t1, n_steps = grid
     settle_tol, settle_from, settle_every = settle
     seg = settle_every if settle_tol > 0.0 else n_steps
-    for member in numba.prange(N):
-        i = np.int64(member)
-        w = i if tabs.lb.shape[0] > 1 else np.int64(0)
-        wa = i if tabs.a.shape[0] > 1 else np.int64(0)
+    lb = np.empty((chunk if timed_bounds else 0, m))
+    ub = np.empty((chunk if timed_bounds else 0, m))
+    times = np.empty(chunk if timed_bounds else 0)
+    x_start = np.empty(n)
+    for i in range(lo, hi):
+        w = i if tabs.lb.shape[0] > 1 else 0
+        wa = i if tabs.a.shape[0] > 1 else 0
         data = DATA_OF(datas, i)
         carry = Carry(X[i], LAM[i], MODE[i], COUNTERS[i])
         rec = Record(rec_idx, OX[i], OLAM[i], OY[i], OMODE[i], ORES[i], OITER[i], ONEWT[i], OAMB[i])
+        if WORK_ARGUMENT:  # a compile-time constant: the general loop takes work arrays (the member's own)
+            work = MAKE_WORK(n, m)
         code, step = OK, n_steps
-        lb = np.empty((chunk if timed_bounds else 0, m))
-        ub = np.empty((chunk if timed_bounds else 0, m))
-        times = np.empty(chunk if timed_bounds else 0)
-        x_start = np.empty(n)
         done = False
-        k0 = 0
+        k0 = np.int64(0)  # not the literal 0: a call typed with Literal[int](0) and int64 compiles the loop twice
         while k0 < n_steps and not done:
             if timed_bounds:  # this chunk's bounds; the inputs (whole run) from the chunk's first step on
                 k1 = min(n_steps, k0 + chunk)
@@ -836,7 +834,11 @@ def batch_members(grid, opts, datas, P, tabs, timed_bounds, chunk, X, LAM, MODE,
                 b = min(k1, a + seg)
                 for j in range(n):
                     x_start[j] = X[i, j]
-                code, step = RUN(a, b, grid, opts, data, P[i], tables_from(tab, a - base), carry, rec, SUMM[i], ev)
+                if WORK_ARGUMENT:
+                    code, step = STEP_LOOP(a, b, grid, opts, data, P[i], tables_from(tab, a - base), carry, rec,
+                                           SUMM[i], ev, work)
+                else:
+                    code, step = RUN(a, b, grid, opts, data, P[i], tables_from(tab, a - base), carry, rec, SUMM[i], ev)
                 if code != OK:
                     done = True
                     break
@@ -907,11 +909,11 @@ def _as_numba(fn, what: str):
     return numba.njit(fn)
 
 
-def _bind(pyfunc, g: dict, name: str, tag: str, cache: bool, inline: bool = False, parallel: bool = False):
+def _bind(pyfunc, g: dict, name: str, tag: str, cache: bool, inline: bool = False, nogil: bool = False):
     fn = types.FunctionType(pyfunc.__code__, g, name, pyfunc.__defaults__)
     fn.__qualname__ = f"{name}__{tag}"
     fn.__doc__ = pyfunc.__doc__
-    return numba.njit(cache=cache, inline="always" if inline else "never", parallel=parallel)(fn)
+    return numba.njit(cache=cache, inline="always" if inline else "never", nogil=nogil)(fn)
 
 
 def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: bool = True,
@@ -962,7 +964,8 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
     g = dict(globals())
     g.update(fns)
     g.update(HAS_ARGS=has_args, CONSTANT_G=constant_G, LINEAR=kind != "nonlinear", SCALAR_STEP=scalar,
-             HAS_EVENTS=len(events) > 0, N_FIXED=int(dims[0]), M_FIXED=int(dims[1]), CHECK_ONCE=check_once)
+             HAS_EVENTS=len(events) > 0, N_FIXED=int(dims[0]), M_FIXED=int(dims[1]), CHECK_ONCE=check_once,
+             WORK_ARGUMENT=kind != "lti_scalar")
     if kind == "lti_scalar":
         plan = []
     elif kind == "lti":
@@ -990,14 +993,16 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
     if kind != "lti_scalar":
         g["MAKE_WORK"] = _bind(make_work, g, "make_work", tag, cache)
         g["STEP_LOOP"] = _bind(steps, g, "steps", tag, cache)
-    g["RUN"] = _bind(lti_scalar_run if kind == "lti_scalar" else run, g, "run", tag, cache)
-    loop = g["RUN"] if kind == "lti_scalar" else g["STEP_LOOP"]
+        work_of = types.FunctionType(make_work.__code__, {**g, "BOX_WORK": kernels.box_work.py_func}, "make_work")
+        loop = g["STEP_LOOP"]
+    else:
+        work_of = None
+        g["RUN"] = loop = _bind(lti_scalar_run, g, "run", tag, cache)
     tabulate = _bind(tabulate_bounds, g, "tabulate_bounds", tag, cache) if bounds else None
     g.update(TABULATE=tabulate if tabulate is not None else _no_bounds)
     g["DATA_OF"] = _bind(lti_data_of if kind != "nonlinear" else nonlinear_data_of, g, "data_of", tag, cache)
-    g["BATCH_MEMBERS"] = _bind(batch_members, g, "batch_members", tag, cache, parallel=True)
-    batch = _bind(run_batch, g, "run_batch", tag, cache)  # compiled on its first call only
-    _SPECIALISED[tag] = Specialised(loop, tabulate, batch, g["MAKE_WORK"])
+    batch = _bind(run_batch, g, "run_batch", tag, cache, nogil=True)  # compiled on its first call only
+    _SPECIALISED[tag] = Specialised(loop, tabulate, batch, work_of)
     return _SPECIALISED[tag]
 
 

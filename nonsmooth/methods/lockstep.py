@@ -1,6 +1,6 @@
 r"""Lockstep batches: the members of an LTI batch with one scalar law advanced a block at a time.
 
-The per-member batch kernel (:func:`nonsmooth.methods.compiled.batch_members`) runs each member's whole
+The per-member batch kernel (:func:`nonsmooth.methods.compiled.run_batch`) runs each member's whole
 trajectory with :func:`~nonsmooth.methods.compiled.lti_scalar_run`. One step of one member is a chain of
 dependent operations —
 
@@ -27,7 +27,7 @@ that fails or settles leaves its block — its code, step, state, ``λ``, mode, 
 written as the per-member loop leaves them — and the block's other lanes go on.
 
 **Settling** (``settle = (tol, t_from, every)``, ``tol > 0``) as in
-:func:`~nonsmooth.methods.compiled.batch_members`: the steps are cut into segments of ``every`` steps;
+:func:`~nonsmooth.methods.compiled.run_batch`: the steps are cut into segments of ``every`` steps;
 at the end ``b < K`` of a segment that started at ``t_a ≥ t_from`` a member whose state moved by
 ``max_j |x_j(t_b) − x_j(t_a)| ≤ tol (1 + ‖x(t_b)‖∞)`` stops there (code ``OK``, step ``b``,
 ``SETTLED[i] = t_0 + b h``).
@@ -112,7 +112,7 @@ def layout(n: int) -> Layout:
 NSTATE, LANES, SHARED = 3, 8, False
 N_SQUARED = NSTATE * NSTATE
 COL = layout(NSTATE)
-LOCKSTEP_BLOCKS = RUN_BLOCK = None
+RUN_BLOCK = None
 
 
 def eligible(kind: str, timed_bounds: bool, tabs: core.Tables, has_events: bool = False) -> bool:
@@ -125,31 +125,25 @@ def eligible(kind: str, timed_bounds: bool, tabs: core.Tables, has_events: bool 
             and tabs.a.shape[1] == 0 and tabs.e.shape[1] == 0)
 
 
-def run(grid, opts, datas, tabs, X, LAM, MODE, COUNTERS, SUMM, rec_idx, OX, OLAM, OY, OMODE, ORES, OITER, ONEWT,
-        OAMB, CODES, STEPS, settle, SETTLED):
-    """Every member of an eligible batch, blocks of :data:`LANES` members (the blocks in a ``prange``).
+def run(lo, hi, grid, opts, datas, tabs, X, LAM, MODE, COUNTERS, SUMM, rec_idx, OX, OLAM, OY, OMODE, ORES, OITER,
+        ONEWT, OAMB, CODES, STEPS, settle, SETTLED):
+    """The members ``lo ≤ i < hi`` of an eligible batch, in blocks of :data:`LANES` members.
 
     The arguments are :func:`~nonsmooth.methods.compiled.run_batch`'s without the parameters, the
-    bounds tabulator and the events, which an eligible batch does not use. Every member starts at the
+    bounds tabulator and the events, which an eligible batch does not use; compiled ``nogil`` like it,
+    for the threads of :func:`~nonsmooth.methods.batch.simulate_batch`. Every member starts at the
     same saved position ``COUNTERS[:, COUNT_POS]`` (the members share ``rec_idx``), as
     :func:`~nonsmooth.methods.batch.simulate_batch` sets them.
     """
-    # Borrowed here, outside the prange (borrowing inside a parallel function's tuple assignment crashed
-    # numba's parfor lowering): the members share datas and tabs, and counting references to them from
-    # every core would make the cores fight over the cache lines of the counts.
-    return LOCKSTEP_BLOCKS(grid, opts, borrowed(datas), borrowed(tabs), borrowed(X), borrowed(LAM), borrowed(MODE),
-                           borrowed(COUNTERS), borrowed(SUMM), borrowed(rec_idx), borrowed(OX), borrowed(OLAM),
-                           borrowed(OY), borrowed(OMODE), borrowed(ORES), borrowed(OITER), borrowed(ONEWT),
-                           borrowed(OAMB), borrowed(CODES), borrowed(STEPS), settle, borrowed(SETTLED))
-
-
-def lockstep_blocks(grid, opts, datas, tabs, X, LAM, MODE, COUNTERS, SUMM, rec_idx, OX, OLAM, OY, OMODE, ORES,
-                    OITER, ONEWT, OAMB, CODES, STEPS, settle, SETTLED):
-    """The ``prange`` over the blocks of :func:`run` (its arguments borrowed)."""
-    N = X.shape[0]
-    for blk in numba.prange((N + LANES - 1) // LANES):
-        start = np.int64(blk) * LANES
-        RUN_BLOCK(start, min(N, start + LANES) - start, grid, opts, datas, tabs, X, LAM, MODE, COUNTERS, SUMM,
+    # Borrowed: the threads share datas and tabs, and counting references to them from every core would make
+    # the cores fight over the cache lines of the counts.
+    (datas, tabs, X, LAM, MODE, COUNTERS, SUMM, rec_idx, OX, OLAM, OY, OMODE, ORES, OITER, ONEWT, OAMB, CODES, STEPS,
+     SETTLED) = (borrowed(datas), borrowed(tabs), borrowed(X), borrowed(LAM), borrowed(MODE), borrowed(COUNTERS),
+                 borrowed(SUMM), borrowed(rec_idx), borrowed(OX), borrowed(OLAM), borrowed(OY), borrowed(OMODE),
+                 borrowed(ORES), borrowed(OITER), borrowed(ONEWT), borrowed(OAMB), borrowed(CODES), borrowed(STEPS),
+                 borrowed(SETTLED))
+    for start in range(lo, hi, LANES):
+        RUN_BLOCK(start, min(hi, start + LANES) - start, grid, opts, datas, tabs, X, LAM, MODE, COUNTERS, SUMM,
                   rec_idx, OX, OLAM, OY, OMODE, ORES, OITER, ONEWT, OAMB, CODES, STEPS, settle, SETTLED)
 
 
@@ -436,6 +430,5 @@ def kernel(n: int, shared: bool, lanes: int | None = None):
             g[name] = core._bind(globals()[name], g, name, tag, cache=True)
         g["free_state"] = core._bind(free_state, g, "free_state", tag, cache=True, inline=True)
         g["RUN_BLOCK"] = core._bind(run_block, g, "run_block", tag, cache=True)
-        g["LOCKSTEP_BLOCKS"] = core._bind(lockstep_blocks, g, "lockstep_blocks", tag, cache=True, parallel=True)
-        _KERNELS[key] = core._bind(run, g, "run", tag, cache=True)
+        _KERNELS[key] = core._bind(run, g, "run", tag, cache=True, nogil=True)
     return _KERNELS[key]

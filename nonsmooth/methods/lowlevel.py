@@ -8,7 +8,7 @@ bound to a variable and released — also when an inlined function binds its
 arguments. numba's pruning pass removes the pairs only within a basic block or
 a simple diamond, so a step that unpacks named tuples and calls inlined
 providers in loops with early exits keeps dozens of them per Newton iteration:
-34 % of the drill loop's time (``perf``, 2026-12-17). In a ``prange`` batch the
+34 % of the drill loop's time (``perf``, 2026-12-17). In a batch on threads the
 counts of arrays shared by all members are moreover written by every core at
 once, and the cache line they live on travels between the cores.
 
