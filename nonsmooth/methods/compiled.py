@@ -424,7 +424,7 @@ def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
     idx, out_x, out_lam, out_y, out_mode, out_res, out_iter, out_newton, out_amb = rec
     theta, tol, newton_tol, max_newton = opts
     t0, h, t1, n_steps = grid
-    n = x.shape[0]
+    n = N_FIXED if N_FIXED > 0 else x.shape[0]
     xf = np.empty(n)
     x_old = np.empty(n if HAS_EVENTS else 0)
     s = data.sign[0]

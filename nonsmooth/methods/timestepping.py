@@ -371,7 +371,7 @@ def specialised_for(system, m: int, events: tuple = (), n: int = 0, max_newton: 
     has_args = system.args is not None
     if system.is_linear:
         return core.specialise("lti_scalar" if m == 1 else "lti", {}, has_args=has_args, bounds=bounds,
-                               events=events)
+                               events=events, dims=(n, 1) if m == 1 and n > 0 else (0, 0))
     return core.specialise("nonlinear", _model_functions(system), has_args=has_args,
                            constant_G=system._G_const is not None, bounds=bounds, events=events, scalar=m == 1,
                            dims=(n, m) if n > 0 else (0, 0), check_once=max_newton <= 1)
