@@ -49,7 +49,7 @@ _max_pivots = numba.njit(cache=True)(default_max_pivots)
 crossed = _inline(_events.crossed)
 
 
-@_njit
+@_inline
 def zero_tolerance(q):
     """``ZERO_TOL (1 + ‖q‖∞)``: below it ``|w_i|`` counts as zero."""
     qn = 0.0
@@ -106,7 +106,7 @@ def branch_residual(M, q, z, lb, ub, slb, sub, r):
     return res / (1.0 + qn)
 
 
-@_njit
+@_inline
 def modes_of(M, q, z, mode):
     """Fill ``mode`` with the mode codes of ``z`` (``w = Mz + q``, zero to :func:`zero_tolerance`)."""
     tol = zero_tolerance(q)
@@ -195,7 +195,7 @@ def box_work(m):
                    np.empty((MODE_SLOTS, m, m)), np.empty((MODE_SLOTS, m)), np.empty((m, m + 1)))
 
 
-@_njit
+@_inline
 def mode_code(mode):
     """The mode as a number ``Σ_i (mode_i + 1) 3^i ≥ 0`` (mode codes are −1, 0, 1)."""
     code = 0
@@ -252,7 +252,7 @@ def mode_operator(M, lb, ub, guess, Z, z0, idx, A, R):
     return True
 
 
-@_njit
+@_inline
 def holds_by_operator(M, q, lb, ub, guess, Z, z0, z):
     """Whether the mode's solution ``z = Z q + z0`` (:func:`mode_operator`) holds; ``z`` filled.
 
