@@ -322,7 +322,7 @@ def scalar_branches(M, q, lb, ub, slb, sub, prev_z, prev_mode, first):
     return count, Z[c, 0]
 
 
-@_njit
+@_inline
 def solve_box(Ms, qs, lb, ub, lam, mode, first, counters, work, constant):
     """m > 1, monotone: the previous step's mode, else Lemke on the box VI.
 
