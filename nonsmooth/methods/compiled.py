@@ -1011,7 +1011,7 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
 def warm_up(loop, *example) -> float:
     """Compile (or load) ``loop`` for the example arguments' types; returns the seconds it took."""
     global compile_time
-    if loop.signatures:
+    if loop.overloads:  # not loop.signatures: that property costs ≈ 70 µs a call (a tenth of a short run's)
         return 0.0
     t0 = time.perf_counter()
     loop.compile(tuple(numba.typeof(a) for a in example))
