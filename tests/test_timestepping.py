@@ -324,3 +324,17 @@ def test_compiled_true_on_a_filippov_system_is_a_clear_error():
         ns.simulate(system, [1.0], (0.0, 1.0), h=0.1, compiled=True)
     r = ns.simulate(system, [1.0], (0.0, 2.0), h=0.1)
     assert r.success and abs(r.x[-1, 0]) < 1e-12  # x' = −1 above, +1 below: slides on x = 0
+
+
+def test_kept_lti_step_data_follows_the_step_size_and_theta():
+    """The step matrices kept per system object (timestepping.step_data) are those of each run's h and θ."""
+    watt = ns.get_problem("watt")
+    A, B, C = watt.system.A, watt.system.B, watt.system.C
+    shared = ns.LinearSystem(A, B, C, law=ns.Sign())
+    runs = [(1e-2, 1.0, (0.0, 2.0)), (1e-2, 0.5, (0.0, 2.0)), (5e-3, 1.0, (0.0, 2.0)), (1e-2, 1.0, (0.0, 2.004))]
+    for h, theta, span in runs + runs:  # the second round reads what the first kept
+        fresh = ns.LinearSystem(A, B, C, law=ns.Sign())
+        got = ns.simulate(shared, watt.x0, span, h=h, theta=theta)
+        want = ns.simulate(fresh, watt.x0, span, h=h, theta=theta)
+        np.testing.assert_array_equal(got.x, want.x)
+        np.testing.assert_array_equal(got.lam, want.lam)

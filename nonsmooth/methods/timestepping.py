@@ -493,20 +493,40 @@ def lti_uniqueness(system, grid: Grid, theta: float, m: int) -> tuple[bool | Non
     return known[key]
 
 
+_STEP_DATA: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+#: LTI step data kept per system object (the latest step sizes and θ it ran with).
+STEP_DATA_KEPT = 8
+
+
 def step_data(system, grid: Grid, theta: float, sign: np.ndarray, m: int):
-    """The compiled loop's model data: the LTI step matrices (main and last step), or ``(G, D, sign)``."""
+    """The compiled loop's model data: the LTI step matrices (main and last step), or ``(G, D, sign)``.
+
+    An LTI system's are kept per system object and ``(h, h_last, θ, signs)``, as :func:`lti_uniqueness`
+    keeps its verdicts: building them (two LAPACK solves) is a third of a short run's fixed cost.
+    """
     if system.is_linear:
-        main = stepping.LTIStep.build(system, grid.h, theta)
-        last = (main if math.isclose(grid.h_last, grid.h, rel_tol=1e-12)
-                else stepping.LTIStep.build(system, grid.h_last, theta))
-        Ms = np.ascontiguousarray(sign[:, None] * main.W)
-        Msl = np.ascontiguousarray(sign[:, None] * last.W)
-        return core.LTIData(main.P, main.c0, main.Bh, Ms, main.Sh, last.P, last.c0, last.Bh, Msl, last.Sh,
-                            np.ascontiguousarray(system.C), np.ascontiguousarray(system.D),
-                            np.zeros(m) if callable(system.e) else np.ascontiguousarray(system.e), sign)
+        kept = _STEP_DATA.setdefault(system, {})
+        key = (grid.h, grid.h_last, theta, sign.tobytes(), m)
+        if key not in kept:
+            if len(kept) >= STEP_DATA_KEPT:
+                del kept[next(iter(kept))]
+            kept[key] = _lti_step_data(system, grid, theta, sign, m)
+        return kept[key]
     G = system._G_const if system._G_const is not None else np.zeros((0, 0))
     D = np.ascontiguousarray(system.D_matrix(m), dtype=float)
     return core.NonlinearData(np.ascontiguousarray(G, dtype=float), D, sign)
+
+
+def _lti_step_data(system, grid: Grid, theta: float, sign: np.ndarray, m: int) -> core.LTIData:
+    """:func:`step_data` of an LTI system, built."""
+    main = stepping.LTIStep.build(system, grid.h, theta)
+    last = (main if math.isclose(grid.h_last, grid.h, rel_tol=1e-12)
+            else stepping.LTIStep.build(system, grid.h_last, theta))
+    Ms = np.ascontiguousarray(sign[:, None] * main.W)
+    Msl = np.ascontiguousarray(sign[:, None] * last.W)
+    return core.LTIData(main.P, main.c0, main.Bh, Ms, main.Sh, last.P, last.c0, last.Bh, Msl, last.Sh,
+                        np.ascontiguousarray(system.C), np.ascontiguousarray(system.D),
+                        np.zeros(m) if callable(system.e) else np.ascontiguousarray(system.e), sign)
 
 
 def step_options(system, theta, tol, newton, newton_tol, max_newton) -> core.StepOptions:
