@@ -328,3 +328,22 @@ def test_borrowed_views_are_the_callers_arrays_without_an_owner():
     assert a.tolist() == [0, 2, 4, 6] and b[:, 1].tolist() == [1, 3, 5, 7]
     with pytest.raises(numba.TypingError):
         numba.njit(lambda v: lowlevel.borrowed(v))(1.0)  # arrays and tuples only
+
+
+def test_the_same_model_objects_find_their_loop_without_hashing_sources_again(monkeypatch):
+    """A second simulate of a model reuses its specialisation by object identity (no source files read)."""
+    from nonsmooth.methods import compiled, timestepping
+
+    system = ns.get_problem("drill").system
+    first = timestepping.specialised_for(system, 1, (), n=3, max_newton=50)
+
+    def no_reading(fn):
+        raise AssertionError("the model's source was read again")
+
+    monkeypatch.setattr(compiled, "_source_key", no_reading)
+    assert timestepping.specialised_for(system, 1, (), n=3, max_newton=50) is first
+    f_again = numba.njit(numba_models.f.py_func)  # a new function object: its source is read (and hashed)
+    other = ns.NonlinearSystem(f_again, [[0.0], [-1.0]], numba_models.g,
+                               ns.Relay(numba_models.lb, numba_models.ub), args=[1.0, 0.1, 0.3])
+    with pytest.raises(AssertionError, match="source was read"):
+        timestepping.specialised_for(other, 1, (), n=2, max_newton=50)

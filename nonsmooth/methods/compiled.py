@@ -865,6 +865,11 @@ def run_batch(lo, hi, grid, opts, datas, P, tabs, timed_bounds, chunk, X, LAM, M
 _OWN_SOURCES = (__file__, kernels.__file__, sys.modules[kernels._lemke_box.py_func.__module__].__file__,
                 sys.modules[kernels.crossed.py_func.__module__].__file__, sys.modules[borrowed.__module__].__file__)
 _SPECIALISED: dict = {}
+#: The specialisations by the identity of the model's function objects (kept alive here, so no other object
+#: takes their ids) and the options: what :func:`specialise` found for them before. At most
+#: :data:`BY_OBJECT_KEPT` entries (the oldest dropped: plain Python event functions are compiled anew per run).
+_BY_OBJECT: dict = {}
+BY_OBJECT_KEPT = 256
 #: Providers inlined into the loop (numba IR inlining lets it drop the per-call reference counting).
 _INLINE = ("BEGIN", "LINEARISE", "OUTPUT")
 #: Seconds spent specialising (compiling, or loading from numba's cache) in this process.
@@ -952,15 +957,22 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
     """
     bounds = bounds or {}
     slots = {**user, **bounds, **{f"EVENT_{i:03d}": fn for i, fn in enumerate(events)}}
-    fns = {name: _as_numba(fn, name.removeprefix("USER_").lower()) for name, fn in slots.items()}
-    keys = [(name, *_source_key(fn)) for name, fn in sorted(fns.items())]
     scalar = scalar or kind == "lti_scalar"
     check_once = bool(check_once) or kind != "nonlinear"
+    # The same function objects again (every simulate call of a model): the loop found for them before,
+    # without reading and hashing their source files again (1.7 ms a call for the drill).
+    by_object = (kind, has_args, constant_G, scalar, tuple(dims), check_once,
+                 tuple(sorted((name, id(fn)) for name, fn in slots.items())))
+    if by_object in _BY_OBJECT:
+        return _BY_OBJECT[by_object][1]
+    fns = {name: _as_numba(fn, name.removeprefix("USER_").lower()) for name, fn in slots.items()}
+    keys = [(name, *_source_key(fn)) for name, fn in sorted(fns.items())]
     h = hashlib.sha256(repr((kind, has_args, constant_G, scalar, tuple(dims), check_once, numba.__version__,
                              [k[:2] for k in keys])).encode())
     h.update(_own_sources_digest())
     tag = h.hexdigest()[:20]
     if tag in _SPECIALISED:
+        _remember(by_object, slots, _SPECIALISED[tag])
         return _SPECIALISED[tag]
     cache = all(k[2] for k in keys)
     g = dict(globals())
@@ -1005,7 +1017,15 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
     g["DATA_OF"] = _bind(lti_data_of if kind != "nonlinear" else nonlinear_data_of, g, "data_of", tag, cache)
     batch = _bind(run_batch, g, "run_batch", tag, cache, nogil=True)  # compiled on its first call only
     _SPECIALISED[tag] = Specialised(loop, tabulate, batch, work_of)
+    _remember(by_object, slots, _SPECIALISED[tag])
     return _SPECIALISED[tag]
+
+
+def _remember(by_object, slots: dict, spec) -> None:
+    """Keep ``spec`` under ``by_object`` with the objects whose ids it names (so their ids stay theirs)."""
+    if len(_BY_OBJECT) >= BY_OBJECT_KEPT:
+        del _BY_OBJECT[next(iter(_BY_OBJECT))]
+    _BY_OBJECT[by_object] = (tuple(slots.values()), spec)
 
 
 def warm_up(loop, *example) -> float:
