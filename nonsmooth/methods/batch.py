@@ -24,9 +24,11 @@ the core overlaps their steps — the same arithmetic per member, ≈ 1.8× the 
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
+import numba
 import numpy as np
 
 from .._validate import check_t_span, number_in, positive, positive_int, unit_interval
@@ -404,13 +406,14 @@ def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: f
     if USE_LOCKSTEP and lockstep.eligible("lti_scalar" if first.is_linear and m == 1 else "", timed_bounds, tabs):
         # blocks of members stepped together (the same arithmetic per member), sharing one set of matrices or not
         kernel = lockstep.kernel(n, shared=datas.P.shape[0] == 1 and tabs.lb.shape[0] == 1)
+        align = lockstep.BLOCK  # the kernel's block: ranges of whole blocks
         args = (core_grid, opts, datas, tabs, X, LAM, MODE, COUNTERS, SUMM, idx, OX, OLAM, OY, OMODE, ORES, OITER,
                 ONEWT, OAMB, CODES, STEPS, settle, SETTLED)
     else:
         kernel = spec.batch
+        align = 1
         args = (core_grid, opts, datas, P, tabs, timed_bounds, CHUNK, X, LAM, MODE, COUNTERS, SUMM, idx, OX, OLAM,
                 OY, OMODE, ORES, OITER, ONEWT, OAMB, CODES, STEPS, core.no_events(n), settle, SETTLED)
-    align = lockstep.BLOCK if kernel is not spec.batch else 1
     compile_time += core.warm_up(kernel, 0, 0, *args)
     _run_on_threads(kernel, args, N, workers, align)
     wall = time.perf_counter() - wall
@@ -466,13 +469,7 @@ def _run_on_threads(kernel, args, N, workers, align):
     others do. The ranges are multiples of ``align`` members (the lockstep kernel's block) and are taken by
     the threads as they become free. ``workers=1`` (or one range) runs on the calling thread.
     """
-    import os
-    from concurrent.futures import ThreadPoolExecutor
-
-    import numba
-
-    default = min(numba.config.NUMBA_NUM_THREADS, os.cpu_count() or 1)
-    workers = default if workers is None else workers
+    workers = numba.config.NUMBA_NUM_THREADS if workers is None else workers  # its default: every core
     size = max(align, -(-N // (workers * RANGES_PER_THREAD * align)) * align)
     ranges = [(lo, min(N, lo + size)) for lo in range(0, N, size)]
     if workers == 1 or len(ranges) == 1:

@@ -201,8 +201,8 @@ def steps(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev, work):
     S = idx.shape[0]
     rows = lbs.shape[0]
     for k in range(k0, k1):
-        tk = t0 + k * h
-        tk1 = t1 if k == n_steps - 1 else t0 + (k + 1) * h
+        tk = kernels.step_time(t0, h, t1, n_steps, k)
+        tk1 = kernels.step_time(t0, h, t1, n_steps, k + 1)
         hk = tk1 - tk
         r = k - k0 if rows > 1 else 0
         if not BEGIN(tk, hk, x, p, data, theta, work):
@@ -491,7 +491,7 @@ def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
         if not np.isfinite(xmax):
             code, step = NONFINITE_STATE, k
             break
-        tk1 = t1 if k == n_steps - 1 else t0 + (k + 1) * h
+        tk1 = kernels.step_time(t0, h, t1, n_steps, k + 1)
         events = 0
         if HAS_EVENTS:
             events = CHECK_EVENTS(k, tk1, x_old, x, p, ev)
@@ -811,7 +811,7 @@ def run_batch(lo, hi, grid, opts, datas, P, tabs, timed_bounds, chunk, X, LAM, M
                 k1 = min(n_steps, k0 + chunk)
                 rows = k1 - k0
                 for k in range(rows):
-                    times[k] = t1 if k0 + k + 1 >= n_steps else t0 + (k0 + k + 1) * h
+                    times[k] = kernels.step_time(t0, h, t1, n_steps, k0 + k + 1)
                 TABULATE(times[:rows], P[i], lb[:rows], ub[:rows])
                 bad = False
                 for k in range(rows):

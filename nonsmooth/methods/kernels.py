@@ -26,6 +26,7 @@ with per component the branches ``z = lb, w ≥ 0`` (mode ``LOWER``),
   vanishes exactly where :func:`nonsmooth.onestep.natural_residual` does).
 * :func:`select` — the mode policy of :mod:`nonsmooth.modes` on a candidate list.
 * :func:`crossed` — the user events' crossing rule (:func:`nonsmooth.events.crossed`, compiled).
+* :func:`step_time` — ``t_k`` of the step grid.
 """
 
 from __future__ import annotations
@@ -47,6 +48,15 @@ _lemke_box = compiled_lemke_box()
 _max_pivots = numba.njit(cache=True)(default_max_pivots)
 #: The crossing rule of user events, the same function the Python loops and the other methods call.
 crossed = _inline(_events.crossed)
+
+
+@_inline
+def step_time(t0, h, t1, n_steps, k):
+    """``t_k`` of the step grid: ``t0 + k h`` for ``k < n_steps``, ``t1`` from ``k = n_steps`` on.
+
+    The shortened last step ends exactly at ``t1``. Every loop's times, and ``Grid.time``'s, come from here.
+    """
+    return t1 if k >= n_steps else t0 + k * h
 
 
 @_inline

@@ -73,7 +73,7 @@ from .compiled import (
     SUMM_SWITCHES,
     SUMM_T_FROM,
 )
-from .kernels import solve_scalar
+from .kernels import solve_scalar, step_time
 from .lowlevel import borrowed
 
 #: Members per block (the lanes), a compile-time constant of a kernel (:func:`kernel`). Watt on one core
@@ -221,7 +221,7 @@ def run_block(start, count, grid, opts, datas, tabs, X, LAM, MODE, COUNTERS, SUM
                 Bh_t, M_s = last_step_update(lane, count)
             if k + 1 == n_steps - 1:  # the free state computed in this step, for the next: the last step's
                 P_t, c0_t = last_step_free(lane, count)
-            tk1 = t1 if k == n_steps - 1 else t0 + (k + 1) * h
+            tk1 = step_time(t0, h, t1, n_steps, k + 1)
             stopped = False
             for slot in range(alive):  # the solve
                 b = live[slot]

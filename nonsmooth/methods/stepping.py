@@ -248,9 +248,8 @@ def run(provider, solver, tables, grid, theta, newton_tol, max_newton, rec, x, l
 def _step(provider, solver, grid, k, k0, rows, bounds_rows, input_rows, newton_tol, max_newton, rec, x, lam, mode,
           counters, events):
     """Step ``k`` of :func:`run`: the Newton loop of the step, the events, the record; ``(code, message)``."""
-    n_steps = grid.n_steps
-    tk = grid.t0 + k * grid.h
-    tk1 = grid.t1 if k == n_steps - 1 else grid.t0 + (k + 1) * grid.h
+    tk = grid.time(k)
+    tk1 = grid.time(k + 1)
     hk = tk1 - tk
     r = k - k0 if rows > 1 else 0
     inputs = input_rows(k - k0)

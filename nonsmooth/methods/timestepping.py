@@ -60,7 +60,7 @@ from ..events import EventLog, crossed, evaluate, locate, normalise_events, valu
 from ..onestep import DEFAULT_TOL
 from ..results import RunStatus, SimulationResult
 from . import compiled as core
-from . import stepping
+from . import kernels, stepping
 from .lowlevel import fill
 
 NEWTON_MODES = ("full", "once")
@@ -109,8 +109,8 @@ class Grid:
     def time(self, k) -> np.ndarray | float:
         k = np.asarray(k)
         if k.ndim == 0:
-            return self.t1 if k >= self.n_steps else self.t0 + float(k) * self.h
-        t = self.t0 + k * self.h
+            return kernels.step_time.py_func(self.t0, self.h, self.t1, self.n_steps, int(k))
+        t = self.t0 + k * self.h  # step_time, elementwise
         t[k >= self.n_steps] = self.t1
         return t
 
@@ -462,6 +462,23 @@ def compiled_events(specs, system, t0: float, x0: np.ndarray) -> tuple[tuple, st
 
 
 _UNIQUENESS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+_STEP_DATA: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+#: What is kept per system object (the latest step sizes, θ and signs it ran with) in each of these.
+PER_SYSTEM_KEPT = 8
+
+
+def _per_system(kept: "weakref.WeakKeyDictionary", system, key, build):
+    """``build()``, kept for ``system`` under ``key`` (at most :data:`PER_SYSTEM_KEPT` keys, the oldest dropped).
+
+    Systems are frozen, so what a system's matrices give for ``(h, h_last, θ, signs)`` is computed once
+    per system object: a sweep of runs, or many short ones, pays it once.
+    """
+    known = kept.setdefault(system, {})
+    if key not in known:
+        if len(known) >= PER_SYSTEM_KEPT:
+            del known[next(iter(known))]
+        known[key] = build()
+    return known[key]
 
 
 def lti_uniqueness(system, grid: Grid, theta: float, m: int) -> tuple[bool | None, str]:
@@ -476,42 +493,31 @@ def lti_uniqueness(system, grid: Grid, theta: float, m: int) -> tuple[bool | Non
     from ..onestep import is_p_matrix, is_psd
 
     sign = np.asarray(system.law_arrays(m, grid.t0).sign, dtype=float)
-    known = _UNIQUENESS.setdefault(system, {})  # per system object: a sweep of runs pays the test once
-    key = (grid.h, grid.h_last, theta, sign.tobytes())
-    if key not in known:
-        verdict = (True, "")
+
+    def verdict():
+        out = (True, "")
         for h in {grid.h, grid.h_last}:
             M = sign[:, None] * stepping.LTIStep.build(system, h, theta).W
             p = is_p_matrix(M)
             if p is not True and not is_psd(M, rtol=1e-12):
-                verdict = (p, f"the step matrix diag(s) W (h = {h:g}) is neither a P-matrix nor monotone: a step may "
-                              f"have several solutions, which the numpy loop's enumeration orders by the mode policy")
-                break
+                return (p, f"the step matrix diag(s) W (h = {h:g}) is neither a P-matrix nor monotone: a step may "
+                           f"have several solutions, which the numpy loop's enumeration orders by the mode policy")
             if p is not True:
-                verdict = (None, "")
-        known[key] = verdict
-    return known[key]
+                out = (None, "")
+        return out
 
-
-_STEP_DATA: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
-#: LTI step data kept per system object (the latest step sizes and θ it ran with).
-STEP_DATA_KEPT = 8
+    return _per_system(_UNIQUENESS, system, (grid.h, grid.h_last, theta, sign.tobytes()), verdict)
 
 
 def step_data(system, grid: Grid, theta: float, sign: np.ndarray, m: int):
     """The compiled loop's model data: the LTI step matrices (main and last step), or ``(G, D, sign)``.
 
-    An LTI system's are kept per system object and ``(h, h_last, θ, signs)``, as :func:`lti_uniqueness`
-    keeps its verdicts: building them (two LAPACK solves) is a third of a short run's fixed cost.
+    An LTI system's are kept per system object and ``(h, h_last, θ, signs)`` (:func:`_per_system`, as
+    :func:`lti_uniqueness`'s verdicts): building them (two LAPACK solves) is a third of a short run's fixed cost.
     """
     if system.is_linear:
-        kept = _STEP_DATA.setdefault(system, {})
-        key = (grid.h, grid.h_last, theta, sign.tobytes(), m)
-        if key not in kept:
-            if len(kept) >= STEP_DATA_KEPT:
-                del kept[next(iter(kept))]
-            kept[key] = _lti_step_data(system, grid, theta, sign, m)
-        return kept[key]
+        return _per_system(_STEP_DATA, system, (grid.h, grid.h_last, theta, sign.tobytes(), m),
+                           lambda: _lti_step_data(system, grid, theta, sign, m))
     G = system._G_const if system._G_const is not None else np.zeros((0, 0))
     D = np.ascontiguousarray(system.D_matrix(m), dtype=float)
     return core.NonlinearData(np.ascontiguousarray(G, dtype=float), D, sign)
