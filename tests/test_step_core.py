@@ -308,6 +308,50 @@ def test_the_cached_mode_operator_gives_the_modes_solution():
     assert (cached.key >= 0).sum() > 3, "several modes were cached"
 
 
+def test_the_small_dense_solve_matches_lapack_by_cofactors_and_by_elimination():
+    """kernels.solve_dense: the n = 2, 3 cofactor route, its fallback to elimination, and n = 4, against LAPACK.
+
+    The matrices are built so that both sides of the cofactor route's guard occur (the guard's ratio
+    computed here): well-conditioned ones, and rows made nearly dependent, which must go to
+    elimination and still agree with LAPACK to their condition number. Singular and non-finite
+    matrices are refused.
+    """
+    from nonsmooth.methods import kernels
+
+    rng = np.random.default_rng(11)
+
+    def ratio(A):
+        return abs(np.linalg.det(A)) / np.prod(np.abs(A).max(axis=1))
+
+    seen = {"cofactors": 0, "elimination": 0}
+    for n in (2, 3, 4):
+        for trial in range(200):
+            A = rng.standard_normal((n, n))
+            if trial % 2:  # a row nearly the sum of the others: det ≈ 0 relative to the rows
+                A[-1] = A[:-1].sum(axis=0) + 10.0 ** rng.uniform(-9, -4) * rng.standard_normal(n)
+            B = rng.standard_normal((n, 3))
+            X = B.copy()
+            assert kernels.solve_dense(A.copy(), X, n, 3)
+            ref = np.linalg.solve(A, B)
+            tol = 1e-13 * np.linalg.cond(A) * max(1.0, np.abs(ref).max())
+            np.testing.assert_allclose(X, ref, rtol=0, atol=tol)
+            if n < 4:
+                seen["cofactors" if ratio(A) >= kernels.COFACTOR_MIN_RATIO else "elimination"] += 1
+    assert min(seen.values()) > 50, seen
+    for n in (2, 3, 4):
+        singular = np.arange(1.0, n * n + 1).reshape(n, n)
+        singular[-1] = singular[:-1].sum(axis=0)
+        assert not kernels.solve_dense(singular, np.ones((n, 1)), n, 1)
+        for value in (np.nan, np.inf):  # also where the determinant does not see it (times a zero cofactor)
+            bad = np.eye(n)
+            bad[0, 1] = value
+            assert not kernels.solve_dense(bad, np.ones((n, 1)), n, 1)
+        huge = np.eye(n) * 1e200  # det overflows: elimination, which solves it
+        X = np.ones((n, 1))
+        assert kernels.solve_dense(huge, X, n, 1)
+        np.testing.assert_allclose(X, 1e-200, rtol=1e-15)
+
+
 def test_borrowed_views_are_the_callers_arrays_without_an_owner():
     """lowlevel.borrowed: same data, shape and type, writes reach the caller, tuples are borrowed item by item."""
     from nonsmooth.methods import lowlevel

@@ -571,7 +571,7 @@ def newton_linearise(tk, tk1, hk, last, r, x, xi, lam_i, p, data, ta, te, theta,
             finite = finite and np.isfinite(gx[i, j])
     if not finite:
         return NONFINITE_MODEL, H, Ms
-    if not kernels.gauss_solve(J, rhs, n, m + 1):
+    if not kernels.solve_dense(J, rhs, n, m + 1):
         return SINGULAR, H, Ms
     for i in range(n):
         x_free[i] = xi[i] - rhs[i, 0]

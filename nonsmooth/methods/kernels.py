@@ -402,6 +402,60 @@ def once_step_holds(x, x_new, fx, Gx, lam, explicit, hk, theta, floor):
     return defect <= 0.5 * step + floor
 
 
+#: The explicit inverse of :func:`solve_dense` is used when ``|det A| ≥ COFACTOR_MIN_RATIO ∏_i max_j |a_ij|``
+#: (``1`` for the identity; near ``0`` for nearly dependent rows), else elimination with pivoting.
+COFACTOR_MIN_RATIO = 1e-3
+
+
+@_inline
+def solve_dense(A, X, n, r):
+    r"""``A X = B`` for ``n × n`` ``A``, ``X = B`` overwritten; ``False`` for a singular or non-finite ``A``.
+
+    For ``n = 2`` and ``n = 3`` the solution is ``X = adj(A) B / det A`` (the cofactors, as Eigen's
+    fixed-size inverses), when ``A`` is far from singular: ``|det A| ≥ ρ ∏_i max_j |a_ij|`` with
+    ``ρ =`` :data:`COFACTOR_MIN_RATIO`. Its nine cofactors are independent products, and only
+    ``det A`` is divided by — where elimination is a chain of dependent divisions and updates, the
+    latency a Newton iteration waits on (the drill's step with the 3×3 solve by elimination: 53 ns a
+    solve in a chain of them, 36 ns by cofactors). Otherwise, and for every other ``n``,
+    :func:`gauss_solve` (partial pivoting). ``A`` is work space: it holds no factorisation afterwards.
+
+    Inlined: ``n`` is a compile-time constant where the loop is compiled for its dimensions, so only
+    one branch remains.
+    """
+    if n == 3:
+        a00, a01, a02 = A[0, 0], A[0, 1], A[0, 2]
+        a10, a11, a12 = A[1, 0], A[1, 1], A[1, 2]
+        a20, a21, a22 = A[2, 0], A[2, 1], A[2, 2]
+        c00 = a11 * a22 - a12 * a21
+        c10 = a12 * a20 - a10 * a22
+        c20 = a10 * a21 - a11 * a20
+        det = a00 * c00 + a01 * c10 + a02 * c20
+        rows = (max(abs(a00), max(abs(a01), abs(a02))) * max(abs(a10), max(abs(a11), abs(a12)))
+                * max(abs(a20), max(abs(a21), abs(a22))))
+        if np.isfinite(det) and abs(det) >= COFACTOR_MIN_RATIO * rows:
+            d = 1.0 / det
+            i00, i01, i02 = c00 * d, (a02 * a21 - a01 * a22) * d, (a01 * a12 - a02 * a11) * d
+            i10, i11, i12 = c10 * d, (a00 * a22 - a02 * a20) * d, (a02 * a10 - a00 * a12) * d
+            i20, i21, i22 = c20 * d, (a01 * a20 - a00 * a21) * d, (a00 * a11 - a01 * a10) * d
+            for j in range(r):
+                b0, b1, b2 = X[0, j], X[1, j], X[2, j]
+                X[0, j] = i00 * b0 + i01 * b1 + i02 * b2
+                X[1, j] = i10 * b0 + i11 * b1 + i12 * b2
+                X[2, j] = i20 * b0 + i21 * b1 + i22 * b2
+            return True
+    elif n == 2:
+        a00, a01, a10, a11 = A[0, 0], A[0, 1], A[1, 0], A[1, 1]
+        det = a00 * a11 - a01 * a10
+        if np.isfinite(det) and abs(det) >= COFACTOR_MIN_RATIO * max(abs(a00), abs(a01)) * max(abs(a10), abs(a11)):
+            d = 1.0 / det
+            for j in range(r):
+                b0, b1 = X[0, j], X[1, j]
+                X[0, j] = (a11 * b0 - a01 * b1) * d
+                X[1, j] = (a00 * b1 - a10 * b0) * d
+            return True
+    return gauss_solve(A, X, n, r)
+
+
 @_njit
 def gauss_solve_inplace(LU, X):
     """Solve ``A X = B`` by Gaussian elimination with partial pivoting, ``LU = A`` and ``X = B`` overwritten.
@@ -422,9 +476,10 @@ def gauss_solve(LU, X, n, r):
     scale = 0.0
     for i in range(n):
         for j in range(n):
-            scale = max(scale, abs(LU[i, j]))
-    if not np.isfinite(scale):
-        return False
+            a = abs(LU[i, j])
+            if not a < np.inf:  # NaN or ±inf: max() would pass over a NaN
+                return False
+            scale = max(scale, a)
     for col in range(n):
         piv = col
         for i in range(col + 1, n):
