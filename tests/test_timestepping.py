@@ -338,3 +338,16 @@ def test_kept_lti_step_data_follows_the_step_size_and_theta():
         want = ns.simulate(fresh, watt.x0, span, h=h, theta=theta)
         np.testing.assert_array_equal(got.x, want.x)
         np.testing.assert_array_equal(got.lam, want.lam)
+
+
+def test_grid_times_of_an_array_are_the_loops_times_bit_for_bit():
+    """Grid.time on an index array gives, element by element, the compiled loops' step_time (a shortened last step)."""
+    from nonsmooth.methods import kernels
+    from nonsmooth.methods.timestepping import Grid
+
+    grid = Grid.build((0.3, 1.7), 0.013)  # (t1 - t0)/h is not an integer: the last step ends at t1
+    k = np.concatenate([np.arange(grid.n_steps + 3), [5, 2, grid.n_steps]])
+    t = grid.time(k)
+    ref = [kernels.step_time(grid.t0, grid.h, grid.t1, grid.n_steps, int(i)) for i in k]
+    assert t.dtype == float and t.tobytes() == np.array(ref).tobytes()
+    assert t[grid.n_steps] == grid.t1 and t[grid.n_steps - 1] < grid.t1
