@@ -346,10 +346,15 @@ def test_the_small_dense_solve_matches_lapack_by_cofactors_and_by_elimination():
             bad = np.eye(n)
             bad[0, 1] = value
             assert not kernels.solve_dense(bad, np.ones((n, 1)), n, 1)
-        huge = np.eye(n) * 1e200  # det overflows: elimination, which solves it
-        X = np.ones((n, 1))
-        assert kernels.solve_dense(huge, X, n, 1)
-        np.testing.assert_allclose(X, 1e-200, rtol=1e-15)
+        for scale in (1e200, 1e-110):  # det overflows / underflows: elimination, which solves it
+            X = np.ones((n, 1))
+            assert kernels.solve_dense(np.eye(n) * scale, X, n, 1)
+            np.testing.assert_allclose(X, 1 / scale, rtol=1e-15)
+    # a finite det, but a cofactor of the inverse overflows (1e160 · 1e160): not an inf in X, but
+    # elimination's verdict (which refuses it: its pivots span more than 1e14)
+    A = np.diag([1e160, 1e-20, 1e160])
+    X, Y = np.ones((3, 1)), np.ones((3, 1))
+    assert kernels.solve_dense(A.copy(), X, 3, 1) == kernels.gauss_solve_inplace(A.copy(), Y) is False
 
 
 def test_borrowed_views_are_the_callers_arrays_without_an_owner():

@@ -405,6 +405,8 @@ def once_step_holds(x, x_new, fx, Gx, lam, explicit, hk, theta, floor):
 #: The explicit inverse of :func:`solve_dense` is used when ``|det A| ≥ COFACTOR_MIN_RATIO ∏_i max_j |a_ij|``
 #: (``1`` for the identity; near ``0`` for nearly dependent rows), else elimination with pivoting.
 COFACTOR_MIN_RATIO = 1e-3
+#: The smallest normal double: below it ``det A`` would lose digits (or vanish) to underflow.
+_TINY = float(np.finfo(np.float64).tiny)
 
 
 @_inline
@@ -413,11 +415,12 @@ def solve_dense(A, X, n, r):
 
     For ``n = 2`` and ``n = 3`` the solution is ``X = adj(A) B / det A`` (the cofactors, as Eigen's
     fixed-size inverses), when ``A`` is far from singular: ``|det A| ≥ ρ ∏_i max_j |a_ij|`` with
-    ``ρ =`` :data:`COFACTOR_MIN_RATIO`. Its nine cofactors are independent products, and only
-    ``det A`` is divided by — where elimination is a chain of dependent divisions and updates, the
-    latency a Newton iteration waits on (the drill's step with the 3×3 solve by elimination: 53 ns a
-    solve in a chain of them, 36 ns by cofactors). Otherwise, and for every other ``n``,
-    :func:`gauss_solve` (partial pivoting). ``A`` is work space: it holds no factorisation afterwards.
+    ``ρ =`` :data:`COFACTOR_MIN_RATIO`, that bound a normal number, and every entry of the inverse
+    finite (no product overflowed). Its nine cofactors are independent products, and only ``det A``
+    is divided by — where elimination is a chain of dependent divisions and updates, the latency a
+    Newton iteration waits on (the drill's step with the 3×3 solve by elimination: 53 ns a solve in
+    a chain of them, 36 ns by cofactors). Otherwise, and for every other ``n``, :func:`gauss_solve`
+    (partial pivoting). ``A`` is work space: it holds no factorisation afterwards.
 
     Inlined: ``n`` is a compile-time constant where the loop is compiled for its dimensions, so only
     one branch remains.
@@ -430,29 +433,33 @@ def solve_dense(A, X, n, r):
         c10 = a12 * a20 - a10 * a22
         c20 = a10 * a21 - a11 * a20
         det = a00 * c00 + a01 * c10 + a02 * c20
-        rows = (max(abs(a00), max(abs(a01), abs(a02))) * max(abs(a10), max(abs(a11), abs(a12)))
-                * max(abs(a20), max(abs(a21), abs(a22))))
-        if np.isfinite(det) and abs(det) >= COFACTOR_MIN_RATIO * rows:
+        floor = COFACTOR_MIN_RATIO * (max(abs(a00), max(abs(a01), abs(a02))) * max(abs(a10), max(abs(a11), abs(a12)))
+                                      * max(abs(a20), max(abs(a21), abs(a22))))
+        if np.isfinite(det) and abs(det) >= floor >= _TINY:
             d = 1.0 / det
             i00, i01, i02 = c00 * d, (a02 * a21 - a01 * a22) * d, (a01 * a12 - a02 * a11) * d
             i10, i11, i12 = c10 * d, (a00 * a22 - a02 * a20) * d, (a02 * a10 - a00 * a12) * d
             i20, i21, i22 = c20 * d, (a01 * a20 - a00 * a21) * d, (a00 * a11 - a01 * a10) * d
-            for j in range(r):
-                b0, b1, b2 = X[0, j], X[1, j], X[2, j]
-                X[0, j] = i00 * b0 + i01 * b1 + i02 * b2
-                X[1, j] = i10 * b0 + i11 * b1 + i12 * b2
-                X[2, j] = i20 * b0 + i21 * b1 + i22 * b2
-            return True
+            if np.isfinite(i00 + i01 + i02 + i10 + i11 + i12 + i20 + i21 + i22):
+                for j in range(r):
+                    b0, b1, b2 = X[0, j], X[1, j], X[2, j]
+                    X[0, j] = i00 * b0 + i01 * b1 + i02 * b2
+                    X[1, j] = i10 * b0 + i11 * b1 + i12 * b2
+                    X[2, j] = i20 * b0 + i21 * b1 + i22 * b2
+                return True
     elif n == 2:
         a00, a01, a10, a11 = A[0, 0], A[0, 1], A[1, 0], A[1, 1]
         det = a00 * a11 - a01 * a10
-        if np.isfinite(det) and abs(det) >= COFACTOR_MIN_RATIO * max(abs(a00), abs(a01)) * max(abs(a10), abs(a11)):
+        floor = COFACTOR_MIN_RATIO * max(abs(a00), abs(a01)) * max(abs(a10), abs(a11))
+        if np.isfinite(det) and abs(det) >= floor >= _TINY:
             d = 1.0 / det
-            for j in range(r):
-                b0, b1 = X[0, j], X[1, j]
-                X[0, j] = (a11 * b0 - a01 * b1) * d
-                X[1, j] = (a00 * b1 - a10 * b0) * d
-            return True
+            i00, i01, i10, i11 = a11 * d, -a01 * d, -a10 * d, a00 * d
+            if np.isfinite(i00 + i01 + i10 + i11):
+                for j in range(r):
+                    b0, b1 = X[0, j], X[1, j]
+                    X[0, j] = i00 * b0 + i01 * b1
+                    X[1, j] = i10 * b0 + i11 * b1
+                return True
     return gauss_solve(A, X, n, r)
 
 
