@@ -59,7 +59,7 @@ import numpy as np
 
 from ..results import MODE_INTERIOR
 from . import kernels
-from .kernels import branch_residual, solve_box, solve_scalar
+from .kernels import residual_from, solve_box, solve_scalar
 from .lowlevel import borrowed, fill
 
 # -- named state (numba types them as named tuples; defined here so cached code can refer to them) ------
@@ -169,7 +169,7 @@ def make_work(n, m):
     """
     if SCALAR_STEP:  # a compile-time constant: the scalar loops never type box_work (nor its solve)
         box = kernels.BoxWork(np.empty(0, dtype=np.int64), np.empty((0, 0)), np.empty(0), np.empty(0, dtype=np.int64),
-                              np.empty((0, 0, 0)), np.empty((0, 0)), np.empty((0, 1)))
+                              np.empty((0, 0, 0)), np.empty((0, 0)), np.empty((0, 1)), np.empty(0))
     else:
         box = BOX_WORK(m)
     explicit = np.empty(n)
@@ -236,7 +236,7 @@ def steps(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev, work):
             else:
                 solved, amb, iters = solve_box(Ms, qs, lbs[r], ubs[r], lam_i, mode_i, first, counters, box,
                                                LINEAR and rows == 1 and k != n_steps - 1)
-                res = branch_residual(Ms, qs, lam_i, lbs, ubs, slbs, subs, r) if solved else np.inf
+                res = residual_from(box.w, qs, lam_i, lbs, ubs, slbs, subs, r) if solved else np.inf
             counters[COUNT_HAVE_MODE] = 1
             total += iters
             if not solved:

@@ -23,7 +23,9 @@ with per component the branches ``z = lb, w ≥ 0`` (mode ``LOWER``),
   on the box VI when the guess fails.
 * :func:`branch_residual` — the one residual of every loop: per component the
   distance to its nearest branch (:func:`branch_distance`), scaled by ``1 + ‖q‖∞`` (for a monotone law it
-  vanishes exactly where :func:`nonsmooth.onestep.natural_residual` does).
+  vanishes exactly where :func:`nonsmooth.onestep.natural_residual` does). ``w = Mz + q`` is computed once
+  per solve (:func:`affine`): the compiled loop's ``m > 1`` step reads the ``w`` that :func:`solve_box`
+  left in its work arrays (:func:`residual_from`, :func:`modes_from`).
 * :func:`select` — the mode policy of :mod:`nonsmooth.modes` on a candidate list.
 * :func:`crossed` — the user events' crossing rule (:func:`nonsmooth.events.crossed`, compiled).
 * :func:`step_time` — ``t_k`` of the step grid.
@@ -94,8 +96,19 @@ def branch_distance(w, z, lb, ub, slb, sub):
 
 
 @_inline
-def branch_residual(M, q, z, lb, ub, slb, sub, r):
-    r"""``max_i branch_distance_i / (1 + ‖q‖∞)`` with ``w = Mz + q``, bounds of row ``r`` of the tables.
+def affine(M, q, z, w):
+    """``w = M z + q`` into ``w``, each row summed as ``q_i``, then ``+ M_ij z_j`` for ``j = 0 … m−1``."""
+    m = q.shape[0]
+    for i in range(m):
+        acc = q[i]
+        for j in range(m):
+            acc += M[i, j] * z[j]
+        w[i] = acc
+
+
+@_inline
+def residual_from(w, q, z, lb, ub, slb, sub, r):
+    r"""``max_i branch_distance_i / (1 + ‖q‖∞)`` for ``w = Mz + q`` given, bounds of row ``r`` of the tables.
 
     Zero exactly at solutions (for a monotone law where :func:`nonsmooth.onestep.natural_residual`
     vanishes); NaN anywhere gives NaN (never a pass). The bounds are ``(R, m)`` tables.
@@ -106,10 +119,7 @@ def branch_residual(M, q, z, lb, ub, slb, sub, r):
         qn = max(qn, abs(q[i]))
     res = 0.0
     for i in range(m):
-        w = q[i]
-        for j in range(m):
-            w += M[i, j] * z[j]
-        d = branch_distance(w, z[i], lb[r, i], ub[r, i], slb[r, i], sub[r, i])
+        d = branch_distance(w[i], z[i], lb[r, i], ub[r, i], slb[r, i], sub[r, i])
         if not d == d:
             return np.nan
         res = max(res, d)
@@ -117,15 +127,30 @@ def branch_residual(M, q, z, lb, ub, slb, sub, r):
 
 
 @_inline
-def modes_of(M, q, z, mode):
-    """Fill ``mode`` with the mode codes of ``z`` (``w = Mz + q``, zero to :func:`zero_tolerance`)."""
+def branch_residual(M, q, z, lb, ub, slb, sub, r):
+    """:func:`residual_from` with ``w = Mz + q`` computed here (:func:`affine`).
+
+    The compiled loop reads the ``w`` its one-step solve computed instead.
+    """
+    w = np.empty(q.shape[0])
+    affine(M, q, z, w)
+    return residual_from(w, q, z, lb, ub, slb, sub, r)
+
+
+@_inline
+def modes_from(w, q, mode):
+    """Fill ``mode`` with the mode codes of ``w = Mz + q`` (zero to :func:`zero_tolerance`)."""
     tol = zero_tolerance(q)
-    m = q.shape[0]
-    for i in range(m):
-        w = q[i]
-        for j in range(m):
-            w += M[i, j] * z[j]
-        mode[i] = classify(w, tol)
+    for i in range(q.shape[0]):
+        mode[i] = classify(w[i], tol)
+
+
+@_inline
+def modes_of(M, q, z, mode):
+    """:func:`modes_from` with ``w = Mz + q`` computed here (:func:`affine`)."""
+    w = np.empty(q.shape[0])
+    affine(M, q, z, w)
+    modes_from(w, q, mode)
 
 
 @_njit
@@ -188,8 +213,9 @@ def scalar_candidates(Ms, qs, lb, ub, slb, sub, prev_z, Z):
 
 #: Work arrays of :func:`solve_box` for ``m`` components (:func:`box_work`): the interior index, the interior
 #: system, the previous mode's solution, and the cache of mode operators (:func:`mode_operator`): per slot the
-#: mode's code ``key`` (−1: empty), ``Z`` and ``z0``, and the system's right-hand sides ``R``.
-BoxWork = namedtuple("BoxWork", "idx A held key Z z0 R")
+#: mode's code ``key`` (−1: empty), ``Z`` and ``z0``, and the system's right-hand sides ``R``; ``w = Mz + q``
+#: of the solution found (:func:`affine`), which the loop's residual reads (:func:`residual_from`).
+BoxWork = namedtuple("BoxWork", "idx A held key Z z0 R w")
 
 #: Slots of the mode-operator cache (direct-mapped on the mode's base-3 code).
 MODE_SLOTS = 64
@@ -202,7 +228,7 @@ def box_work(m):
     for i in range(MODE_SLOTS):
         key[i] = -1
     return BoxWork(np.empty(m, dtype=np.int64), np.empty((m, m)), np.empty(m), key,
-                   np.empty((MODE_SLOTS, m, m)), np.empty((MODE_SLOTS, m)), np.empty((m, m + 1)))
+                   np.empty((MODE_SLOTS, m, m)), np.empty((MODE_SLOTS, m)), np.empty((m, m + 1)), np.empty(m))
 
 
 @_inline
@@ -263,11 +289,11 @@ def mode_operator(M, lb, ub, guess, Z, z0, idx, A, R):
 
 
 @_inline
-def holds_by_operator(M, q, lb, ub, guess, Z, z0, z):
-    """Whether the mode's solution ``z = Z q + z0`` (:func:`mode_operator`) holds; ``z`` filled.
+def holds_by_operator(M, q, lb, ub, guess, Z, z0, z, w):
+    """Whether the mode's solution ``z = Z q + z0`` (:func:`mode_operator`) holds; ``z`` and ``w = Mz + q`` filled.
 
     It holds when every interior ``z_i ∈ [lb_i, ub_i]`` (to :func:`zero_tolerance`; then clipped into
-    the box) and every bound component's ``w_i = (M z + q)_i`` has its branch's sign.
+    the box) and every bound component's ``w_i`` has its branch's sign.
     """
     m = q.shape[0]
     tol = zero_tolerance(q)
@@ -280,13 +306,9 @@ def holds_by_operator(M, q, lb, ub, guess, Z, z0, z):
                 return False
             acc = min(max(acc, lb[i]), ub[i])
         z[i] = acc
+    affine(M, q, z, w)
     for i in range(m):
-        if guess[i] == MODE_INTERIOR:
-            continue
-        w = q[i]
-        for j in range(m):
-            w += M[i, j] * z[j]
-        if (guess[i] == MODE_LOWER and w < -tol) or (guess[i] == MODE_UPPER and w > tol):
+        if (guess[i] == MODE_LOWER and w[i] < -tol) or (guess[i] == MODE_UPPER and w[i] > tol):
             return False
     return True
 
@@ -347,22 +369,22 @@ def solve_box(Ms, qs, lb, ub, lam, mode, first, counters, work, constant):
     measured 1.6× faster on the diode bridge picked another λ there (6.4 against 0).
     """
     m = qs.shape[0]
-    idx, A, held, key, Z, z0, R = work
+    idx, A, held, key, Z, z0, R, w = work
     if not first:
         if constant and m <= 39:  # 3^39 < 2^63: the code is exact
             mcode = mode_code(mode)
             slot = mcode % MODE_SLOTS
             if key[slot] != mcode and key[slot] != -2 - mcode:  # -2 - code: the mode's M_II is singular
                 key[slot] = mcode if mode_operator(Ms, lb, ub, mode, Z[slot], z0[slot], idx, A, R) else -2 - mcode
-            ok = key[slot] == mcode and holds_by_operator(Ms, qs, lb, ub, mode, Z[slot], z0[slot], held)
+            ok = key[slot] == mcode and holds_by_operator(Ms, qs, lb, ub, mode, Z[slot], z0[slot], held, w)
         else:  # this call's M: the operator in slot 0, marked as no mode's for a later constant call
             key[0] = -1
             ok = (mode_operator(Ms, lb, ub, mode, Z[0], z0[0], idx, A, R)
-                  and holds_by_operator(Ms, qs, lb, ub, mode, Z[0], z0[0], held))
+                  and holds_by_operator(Ms, qs, lb, ub, mode, Z[0], z0[0], held, w))
         if ok:
             for j in range(m):
                 lam[j] = held[j]
-            modes_of(Ms, qs, lam, mode)
+            modes_from(w, qs, mode)  # w = M λ + q: holds_by_operator computed it
             counters[2] += 1
             return True, False, 0
     counters[3] += 1
@@ -375,7 +397,8 @@ def solve_box(Ms, qs, lb, ub, lam, mode, first, counters, work, constant):
         return False, False, pivots
     for j in range(m):  # a loop, not lam[:] = z (whose shape check compiles numba's error formatting)
         lam[j] = z[j]
-    modes_of(Ms, qs, lam, mode)
+    affine(Ms, qs, lam, w)
+    modes_from(w, qs, mode)
     return True, False, pivots
 
 
