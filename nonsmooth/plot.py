@@ -572,7 +572,9 @@ def backend_comparison(comparison, *, title: str | None = None):
                           fontsize="medium", loc="left")
     smallest = min(v for _, v in [*bars, *((r, r.time_per_step) for r in compiled_runs)]) * 1e6
     largest = max(v for _, v in [*bars, *((r, r.time_per_step) for r in compiled_runs)]) * 1e6
-    axes[-1].set_xlim(10 ** np.floor(np.log10(smallest)), largest * 30)  # bars from a decade, room for the notes
+    # bars from a power of ten at least 3× below the smallest (a bar just above a power of ten stays
+    # visible: the compiled drill step at 1.05 µs had a bar from 1 µs), room for the notes
+    axes[-1].set_xlim(10 ** np.floor(np.log10(smallest / 3)), largest * 30)
     axes[-1].set_xlabel("µs per step (log scale)")
     fig.suptitle(title or f"{comparison.problem}: {comparison.steps} steps of h = {comparison.h:g}, "
                           f"θ = {comparison.theta:g}")

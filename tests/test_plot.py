@@ -170,6 +170,8 @@ def test_backend_comparison_compares_solve_times_and_shows_the_compiled_loop_apa
     assert "compiled loop" in compiled_ax.get_title(loc="left") and "whole step" in compiled_ax.get_title(loc="left")
     texts = [t.get_text() for t in numpy_ax.texts]
     assert "whole step 40 µs" in texts[0]
+    # every bar visible: the axis starts at least 3× below the smallest (here 1 µs, a power of ten)
+    assert compiled_ax.get_xlim()[0] <= 1.0 / 3
 
 
 def test_backend_comparison_of_whole_steps_when_no_solve_time_was_measured():
