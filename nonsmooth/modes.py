@@ -26,7 +26,7 @@ change of ``λ``. The step is flagged *ambiguous* in the result.
 The policy, the classification and the residual are implemented once, in
 :mod:`nonsmooth.methods.kernels` (:func:`~nonsmooth.methods.kernels.select`,
 :func:`~nonsmooth.methods.kernels.modes_of`,
-:func:`~nonsmooth.methods.kernels.branch_residual`), and used by both step loops.
+:func:`~nonsmooth.methods.kernels.residual_from`), and used by both step loops.
 """
 
 from __future__ import annotations

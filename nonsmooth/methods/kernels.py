@@ -21,11 +21,13 @@ with per component the branches ``z = lb, w ≥ 0`` (mode ``LOWER``),
   an affine map of ``q``, cached per mode when ``M`` is constant; then
   :func:`holds_by_operator` verifies the branch conditions), and Lemke's method
   on the box VI when the guess fails.
-* :func:`branch_residual` — the one residual of every loop: per component the
+* :func:`residual_from` — the one residual of every loop: per component the
   distance to its nearest branch (:func:`branch_distance`), scaled by ``1 + ‖q‖∞`` (for a monotone law it
-  vanishes exactly where :func:`nonsmooth.onestep.natural_residual` does). ``w = Mz + q`` is computed once
-  per solve (:func:`affine`): the compiled loop's ``m > 1`` step reads the ``w`` that :func:`solve_box`
-  left in its work arrays (:func:`residual_from`, :func:`modes_from`).
+  vanishes exactly where :func:`nonsmooth.onestep.natural_residual` does), from ``w = Mz + q`` computed
+  once per solve (:func:`affine`; the compiled loop's ``m > 1`` step reads the ``w`` that
+  :func:`solve_box` left in its work arrays), as the modes are (:func:`modes_from`).
+* :func:`solve_dense` — the Newton step's linear solve: cofactors for ``n = 2, 3`` far from singular, else
+  :func:`gauss_solve` (elimination with partial pivoting).
 * :func:`select` — the mode policy of :mod:`nonsmooth.modes` on a candidate list.
 * :func:`crossed` — the user events' crossing rule (:func:`nonsmooth.events.crossed`, compiled).
 * :func:`step_time` — ``t_k`` of the step grid.
@@ -124,17 +126,6 @@ def residual_from(w, q, z, lb, ub, slb, sub, r):
             return np.nan
         res = max(res, d)
     return res / (1.0 + qn)
-
-
-@_inline
-def branch_residual(M, q, z, lb, ub, slb, sub, r):
-    """:func:`residual_from` with ``w = Mz + q`` computed here (:func:`affine`).
-
-    The compiled loop reads the ``w`` its one-step solve computed instead.
-    """
-    w = np.empty(q.shape[0])
-    affine(M, q, z, w)
-    return residual_from(w, q, z, lb, ub, slb, sub, r)
 
 
 @_inline

@@ -98,8 +98,10 @@ class StepSolver:
         Z = np.ascontiguousarray(np.array(solutions, dtype=float).reshape(len(solutions), -1))
         c = kernels.select(Z, Z.shape[0], M, qs, mode, lam, first) if Z.shape[0] > 1 else 0
         lam[:] = Z[c]
-        kernels.modes_of(M, qs, lam, mode)
-        residual = kernels.branch_residual(M, qs, lam, *tables, r)
+        w = np.empty(qs.shape[0])  # w = M λ + q once, for the modes and the residual (as the compiled loop)
+        kernels.affine(M, qs, lam, w)
+        kernels.modes_from(w, qs, mode)
+        residual = kernels.residual_from(w, qs, lam, *tables, r)
         if not residual <= self.tol:  # verified here, whatever produced the solution
             msg = f"{self.name}: residual {residual:.3g} > tol {self.tol:g}"
             return RESIDUAL, residual, iterations, Z.shape[0] > 1, msg
