@@ -351,3 +351,35 @@ def test_grid_times_of_an_array_are_the_loops_times_bit_for_bit():
     ref = [kernels.step_time(grid.t0, grid.h, grid.t1, grid.n_steps, int(i)) for i in k]
     assert t.dtype == float and t.tobytes() == np.array(ref).tobytes()
     assert t[grid.n_steps] == grid.t1 and t[grid.n_steps - 1] < grid.t1
+    out = np.full(k.size, np.nan)
+    assert grid.time(k, out=out) is out and out.tobytes() == t.tobytes()
+
+
+def test_the_record_is_one_block_with_disjoint_aligned_fields():
+    """A run's kept steps are views of one allocation, so a long record is backed by huge pages.
+
+    The fields are disjoint and aligned, the block's size is what check_fits counts, and a result's arrays all
+    come from one block.
+    """
+    from nonsmooth.methods.timestepping import Recorder
+
+    n, m, S = 3, 2, 1001
+    rec = Recorder(np.arange(S, dtype=np.int64) * 7, n, m)
+    def owner(a):
+        while a.base is not None:
+            a = a.base
+        return a
+
+    fields = [getattr(rec, name) for name, _, _ in Recorder.FIELDS]
+    block = owner(fields[0])
+    slack = Recorder.ALIGN * (len(fields) + 1)
+    assert block.nbytes == Recorder.nbytes(S, n, m) <= sum(f.nbytes for f in fields) + slack
+    spans = sorted((f.ctypes.data, f.ctypes.data + f.nbytes) for f in fields)
+    assert all(f.flags.c_contiguous and f.ctypes.data % Recorder.ALIGN == 0 and f.shape[0] == S for f in fields)
+    assert all(a[1] <= b[0] for a, b in zip(spans, spans[1:]))  # no two fields overlap
+    assert rec.x.shape == (S, n) and rec.lam.shape == rec.mode.shape == (S, m) and rec.idx[-1] == 7 * (S - 1)
+
+    r = ns.simulate(ns.get_problem("watt"), t_span=(0.0, 0.5), h=1e-3)
+    assert len({id(owner(a)) for a in (r.t, r.x, r.lam, r.y, r.mode, r.residual, r.ambiguous)}) == 1
+    assert r.t[-1] == 0.5 and r.t.size == r.x.shape[0] == 501
+    assert np.array_equal(r.t, np.arange(501) * 1e-3 + 0.0) and np.all(np.isfinite(r.x))

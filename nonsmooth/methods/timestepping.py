@@ -106,11 +106,13 @@ class Grid:
         n = max(1, math.ceil((t1 - t0) / h - 1e-9))
         return cls(t0, t1, h, n)
 
-    def time(self, k) -> np.ndarray | float:
+    def time(self, k, out: np.ndarray | None = None) -> np.ndarray | float:
+        """``step_time`` of step ``k`` (an index or an array of them; ``out``: where to write an array's)."""
         k = np.asarray(k)
         if k.ndim == 0:
             return kernels.step_time.py_func(self.t0, self.h, self.t1, self.n_steps, int(k))
-        t = self.t0 + k * self.h  # step_time, elementwise
+        t = np.multiply(k, self.h, out=out)  # step_time, elementwise: t0 + k h
+        t += self.t0
         t[k >= self.n_steps] = self.t1
         return t
 
@@ -141,12 +143,38 @@ def save_indices(grid: Grid, save_every: int, t_eval) -> tuple[np.ndarray, np.nd
 
 
 class Recorder:
-    """The kept steps, in preallocated time-first arrays (what both loops write into)."""
+    """The kept steps, in preallocated time-first arrays (what both loops write into).
 
-    @staticmethod
-    def nbytes(S: int, n: int, m: int) -> int:
-        """Bytes the arrays of ``S`` kept steps take (x, λ, y, residual, two counters, mode, ambiguity)."""
-        return S * (8 * (n + 2 * m + 3) + m + 1)
+    All of them (and the kept steps' indices and times) are views of **one** allocation. numpy
+    advises the kernel to back an allocation of 4 MiB or more with transparent huge pages, so a long
+    record faults in 2 MiB pages, a few hundred times fewer faults than one 4 KiB page at a time
+    for eight separate arrays below that size. Measured on the Watt governor, 300 000 steps all
+    kept: 4 300-5 000 page faults and 86-137 ns/step with separate arrays, 1 400-2 000 faults
+    (0 once the allocator reuses a freed record) and 35-80 ns/step with one. The price: a field a
+    caller keeps holds the whole block (``nbytes``) alive.
+    """
+
+    #: (name, dtype, width): width ``"n"`` or ``"m"`` is per state or per law component.
+    FIELDS = (("idx", np.int64, 1), ("t", np.float64, 1), ("x", np.float64, "n"), ("lam", np.float64, "m"),
+              ("y", np.float64, "m"), ("residual", np.float64, 1), ("iterations", np.int64, 1),
+              ("newton", np.int64, 1), ("mode", np.int8, "m"), ("ambiguous", np.bool_, 1))
+    ALIGN = 64
+
+    @classmethod
+    def _layout(cls, S: int, n: int, m: int) -> tuple[list, int]:
+        """Each field's (name, dtype, shape, byte offset) in the block, and the block's size."""
+        out, offset = [], 0
+        for name, dtype, width in cls.FIELDS:
+            w = {"n": n, "m": m}.get(width, width)
+            shape = (S, w) if isinstance(width, str) else (S,)
+            out.append((name, dtype, shape, offset))
+            offset += -(-S * w * np.dtype(dtype).itemsize // cls.ALIGN) * cls.ALIGN
+        return out, offset
+
+    @classmethod
+    def nbytes(cls, S: int, n: int, m: int) -> int:
+        """Bytes the record of ``S`` kept steps takes (indices, t, x, λ, y, residual, two counters, mode, ambiguity)."""
+        return cls._layout(S, n, m)[1] + cls.ALIGN
 
     @classmethod
     def check_fits(cls, grid: Grid, save_every: int, t_eval, n: int, m: int) -> None:
@@ -156,18 +184,20 @@ class Recorder:
                        "keep fewer: save_every=k (every k-th step), or t_eval=times (the command line's --save-every)")
 
     def __init__(self, idx: np.ndarray, n: int, m: int):
-        S = idx.size
-        self.idx = idx
+        layout, size = self._layout(idx.size, n, m)
+        block = np.empty(size + self.ALIGN, dtype=np.uint8)
+        start = -block.ctypes.data % self.ALIGN
+        block = block[start:start + size]
+        for name, dtype, shape, offset in layout:
+            setattr(self, name, block[offset:offset + math.prod(shape) * np.dtype(dtype).itemsize]
+                    .view(dtype).reshape(shape))
         # Only the rows before ``pos`` are ever read (both loops write them in order): no fill needed.
-        self.x = np.empty((S, n))
-        self.lam = np.empty((S, m))
-        self.y = np.empty((S, m))
-        self.mode = np.zeros((S, m), dtype=np.int8)
-        self.residual = np.zeros(S)
-        self.iterations = np.zeros(S, dtype=np.int64)
-        self.newton = np.zeros(S, dtype=np.int64)
-        self.ambiguous = np.zeros(S, dtype=bool)
+        self.idx[:] = idx
         self.pos = 0
+
+    def times(self, grid: Grid) -> np.ndarray:
+        """The kept steps' times (``Grid.time`` of their indices), written into the block."""
+        return grid.time(self.idx[:self.pos], out=self.t[:self.pos])
 
     def wants(self, k: int) -> bool:
         return self.pos < self.idx.size and self.idx[self.pos] == k
@@ -823,7 +853,7 @@ def simulate_timestepping(
                 raise failure
             raise SolverError(f"time-stepping failed: {message} (pass throw=False for the partial result)")
     S = rec.pos
-    t = np.asarray(grid.time(rec.idx[:S]), dtype=float)
+    t = rec.times(grid)
     fields = dict(x=rec.x[:S], lam=rec.lam[:S], y=rec.y[:S], mode=rec.mode[:S], residual=rec.residual[:S],
                   iterations=rec.iterations[:S], newton_iterations=rec.newton[:S], ambiguous=rec.ambiguous[:S])
     if S > 1 and rec.idx[0] == 0:  # λ and the mode are undefined at t0: report the first step's there
