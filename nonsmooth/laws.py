@@ -22,6 +22,7 @@ other functions; numba-compiled bounds stay inside the compiled step loop.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Callable, Sequence, Union
@@ -51,6 +52,16 @@ class LawArrays:
     def monotone(self) -> bool:
         """Whether no component has a static interval larger than its dynamic one."""
         return bool(np.all(self.static_lb == self.lb) and np.all(self.static_ub == self.ub))
+
+
+@functools.lru_cache(maxsize=256)
+def _constant_arrays(law: "Law", m: int) -> LawArrays:
+    """The normal form of a law without time-dependent bounds, built once per ``(law, m)``, read-only."""
+    out = law._arrays(m, 0.0, None)
+    for name in ("sign", "lb", "ub", "static_lb", "static_ub"):
+        getattr(out, name).flags.writeable = False
+    out.monotone  # noqa: B018 - computed now, with the arrays
+    return out
 
 
 def _bound(value: Bound, name: str) -> Bound:
@@ -96,7 +107,20 @@ class Law:
         return self
 
     def arrays(self, m: int, t: float = 0.0, args=None) -> LawArrays:
-        """Normal form for ``m`` components at time ``t`` (callable bounds get ``args`` when given)."""
+        """Normal form for ``m`` components at time ``t`` (callable bounds get ``args`` when given).
+
+        A law without time-dependent bounds has one normal form per ``m``: it is built once (its
+        validation and arrays were a sixth of a short run's fixed cost) and its arrays are read-only.
+        """
+        if self.is_time_dependent:
+            return self._arrays(m, t, args)
+        try:
+            return _constant_arrays(self, m)
+        except TypeError:  # an unhashable law (a user's subclass): built every time
+            return self._arrays(m, t, args)
+
+    def _arrays(self, m: int, t: float, args) -> LawArrays:
+        """:meth:`arrays`, built (what a subclass defines)."""
         raise NotImplementedError
 
     def arrays_on(self, m: int, times: np.ndarray, args=None) -> LawArrays:
@@ -172,7 +196,7 @@ class Relay(Law):
     def _scalar_or_tuple(arr: np.ndarray):
         return float(arr[0]) if arr.size == 1 else tuple(arr.tolist())
 
-    def arrays(self, m: int, t: float = 0.0, args=None) -> LawArrays:
+    def _arrays(self, m: int, t: float, args) -> LawArrays:
         self._check_size(m)
         lb = np.broadcast_to(_eval(self.lb, t, args), (m,)).astype(float)
         ub = np.broadcast_to(_eval(self.ub, t, args), (m,)).astype(float)
@@ -237,7 +261,7 @@ def Sign() -> Relay:
 class Complementarity(Law):
     """Complementarity ``0 ≤ y ⊥ λ ≥ 0`` (unilateral contact, ideal diode)."""
 
-    def arrays(self, m: int, t: float = 0.0, args=None) -> LawArrays:
+    def _arrays(self, m: int, t: float, args) -> LawArrays:
         zero, inf = np.zeros(m), np.full(m, np.inf)
         return LawArrays(np.ones(m), zero, inf, zero.copy(), inf.copy())
 
@@ -285,7 +309,7 @@ class Stiction(Law):
                 f"Stiction needs finite lb_s <= lb_d <= ub_d <= ub_s, got dynamic={self.dynamic}, static={self.static}"
             )
 
-    def arrays(self, m: int, t: float = 0.0, args=None) -> LawArrays:
+    def _arrays(self, m: int, t: float, args) -> LawArrays:
         (lb_d, ub_d), (lb_s, ub_s) = self.dynamic, self.static
         f = lambda v: np.full(m, v)  # noqa: E731
         return LawArrays(-np.ones(m), f(lb_d), f(ub_d), f(lb_s), f(ub_s))
@@ -320,7 +344,7 @@ class Stack(Law):
     def at(self, t: float, args=None) -> "Stack":
         return Stack(tuple(law.at(t, args) for law in self.laws)) if self.is_time_dependent else self
 
-    def arrays(self, m: int, t: float = 0.0, args=None) -> LawArrays:
+    def _arrays(self, m: int, t: float, args) -> LawArrays:
         self._check_size(m)
         parts = [law.arrays(law.size or 1, t, args) for law in self.laws]
         fields = ("sign", "lb", "ub", "static_lb", "static_ub")

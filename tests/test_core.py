@@ -74,6 +74,20 @@ def test_time_dependent_relay_bounds():
     assert law.arrays(1, 0.5).lb[0] == -1.0 and law.arrays(1, 1.5).lb[0] == -2.0
 
 
+def test_a_constant_laws_normal_form_is_built_once_and_read_only():
+    """Constant bounds: one read-only normal form per (law, m); time-dependent ones are evaluated at each t."""
+    law = ns.Relay(-1.0, (2.0, 3.0))
+    a = law.arrays(2)
+    assert law.arrays(2, 7.0) is a and ns.Relay(-1.0, (2.0, 3.0)).arrays(2) is a  # equal laws, one form
+    assert a.ub.tolist() == [2.0, 3.0] and a.monotone and law.arrays(2).sign.tolist() == [-1.0, -1.0]
+    with pytest.raises(ValueError, match="read-only"):
+        a.lb[0] = 5.0
+    with pytest.raises(ns.ProblemError):  # a failing size check is not cached as a success
+        law.arrays(3)
+    timed = ns.Relay(lambda t: -1.0 - t, 1.0)
+    assert timed.arrays(1, 0.0) is not timed.arrays(1, 0.0) and timed.arrays(1, 2.0).lb[0] == -3.0
+
+
 def test_linear_system_shapes_checked():
     with pytest.raises(ns.ProblemError, match="C must have shape"):
         ns.LinearSystem(np.eye(3), np.ones((3, 1)), np.ones((2, 3)), ns.Sign())

@@ -45,6 +45,7 @@ chunk (:class:`StepTables`), so memory does not grow with the number of steps.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 import warnings
@@ -161,15 +162,16 @@ class Recorder:
     ALIGN = 64
 
     @classmethod
-    def _layout(cls, S: int, n: int, m: int) -> tuple[list, int]:
-        """Each field's (name, dtype, shape, byte offset) in the block, and the block's size."""
+    @functools.lru_cache(maxsize=64)  # a sweep of equal runs lays out the same block every call
+    def _layout(cls, S: int, n: int, m: int) -> tuple[tuple, int]:
+        """Each field's (name, dtype, shape, byte offset, bytes) in the block, and the block's size."""
         out, offset = [], 0
         for name, dtype, width in cls.FIELDS:
-            w = {"n": n, "m": m}.get(width, width)
-            shape = (S, w) if isinstance(width, str) else (S,)
-            out.append((name, dtype, shape, offset))
-            offset += -(-S * w * np.dtype(dtype).itemsize // cls.ALIGN) * cls.ALIGN
-        return out, offset
+            shape = (S, n if width == "n" else m) if isinstance(width, str) else (S,)
+            size = math.prod(shape) * np.dtype(dtype).itemsize
+            out.append((name, dtype, shape, offset, size))
+            offset += -(-size // cls.ALIGN) * cls.ALIGN
+        return tuple(out), offset
 
     @classmethod
     def nbytes(cls, S: int, n: int, m: int) -> int:
@@ -188,9 +190,8 @@ class Recorder:
         block = np.empty(size + self.ALIGN, dtype=np.uint8)
         start = -block.ctypes.data % self.ALIGN
         block = block[start:start + size]
-        for name, dtype, shape, offset in layout:
-            setattr(self, name, block[offset:offset + math.prod(shape) * np.dtype(dtype).itemsize]
-                    .view(dtype).reshape(shape))
+        for name, dtype, shape, offset, length in layout:
+            setattr(self, name, block[offset:offset + length].view(dtype).reshape(shape))
         # Only the rows before ``pos`` are ever read (both loops write them in order): no fill needed.
         self.idx[:] = idx
         self.pos = 0
