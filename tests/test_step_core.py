@@ -166,6 +166,24 @@ def test_bad_model_functions_are_named_before_the_run():
                                        args=[1.0]), [1.0, 0.0], (0.0, 1.0), h=1e-2)
 
 
+def test_a_model_is_checked_once_per_system_and_a_failed_check_every_time(monkeypatch):
+    from nonsmooth.methods import timestepping
+
+    calls = []
+    checker = timestepping.check_model
+    monkeypatch.setattr(timestepping, "check_model", lambda *a: (calls.append(a[0]), checker(*a))[1])
+    good = ns.NonlinearSystem(numba_models.f, [[0.0], [-1.0]], numba_models.g, ns.Sign(), args=[1.0, 0.1, 0.3])
+    for x0 in ([1.0, 0.0], [0.5, 0.2]):
+        ns.simulate(good, x0, (0.0, 0.05), h=1e-2)
+    assert calls == [good]
+    bad = ns.NonlinearSystem(numba_models.f, [[0.0], [-1.0]], numba_models.g, ns.Sign(), jac_f=numba_models.f,
+                             args=[1.0, 0.1, 0.3])  # a Jacobian of shape (2,): only check_model calls it
+    for _ in range(2):
+        with pytest.raises(ns.ProblemError, match=r"^jac_f must return .* shape \(2, 2\)"):
+            ns.simulate(bad, [1.0, 0.0], (0.0, 0.05), h=1e-2)
+    assert calls == [good, bad, bad]
+
+
 @pytest.mark.parametrize("compiled", [True, False])
 def test_a_model_function_returning_nan_stops_the_run_naming_step_and_time(compiled):
     system = ns.NonlinearSystem(numba_models.f_nan_after_one, [[0.0], [-1.0]], numba_models.g, ns.Sign(),

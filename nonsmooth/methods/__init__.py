@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import functools
 import importlib
 import inspect
@@ -134,6 +135,24 @@ def _option_value(value):
         return name if isinstance(name, str) and name else repr(value)
 
 
+_SKIP = object()
+
+
+@functools.lru_cache(maxsize=None)
+def _recorded_defaults(target) -> tuple:
+    """``(name, default, what meta records for it)`` of each keyword option but ``events`` (converted once).
+
+    What is recorded is ``_SKIP`` for an option without a default or with the default ``None``.
+    """
+    out = []
+    for name, par in _parameters(target).items():
+        if par.kind is not par.KEYWORD_ONLY or name == "events":
+            continue
+        default = par.default
+        out.append((name, default, _SKIP if default is par.empty or default is None else _option_value(default)))
+    return tuple(out)
+
+
 #: Deprecated option names recorded under their current name (a rerun from ``meta`` uses the current one).
 _ALIASES = {"save_at": "t_eval"}
 
@@ -156,16 +175,19 @@ def run_metadata(method: str, target, options: dict, system, x0, t_span, problem
     from .. import __version__
     from ..events import normalise_events
 
-    params = _parameters(target)
     used = {}
-    for name, par in params.items():
-        if par.kind is not par.KEYWORD_ONLY or name == "events":
+    for name, default, recorded in _recorded_defaults(target):
+        if name in options:
+            value = options[name]
+            if value is None and default is None:
+                continue
+            recorded = _option_value(value)
+        elif recorded is _SKIP:
             continue
-        value = options.get(name, par.default)
-        if value is par.empty or (value is None and par.default is None):
-            continue
+        elif isinstance(recorded, (list, dict)):
+            recorded = copy.deepcopy(recorded)  # each result's meta is its own
         current = _ALIASES.get(name)
-        used[current if current is not None and current not in options else name] = _option_value(value)
+        used[current if current is not None and current not in options else name] = recorded
     n, m = result.x.shape[1], result.lam.shape[1]
     names = tuple(getattr(problem, "state_names", ()) or ()) if problem is not None else ()
     outputs = tuple(getattr(problem, "output_names", ()) or ()) if problem is not None else ()

@@ -224,10 +224,11 @@ class StepTables:
     (finite where required, ``lb ≤ ub``) before the chunk runs.
     """
 
-    def __init__(self, system, m: int, grid: Grid, tabulate=None):
+    def __init__(self, system, m: int, grid: Grid, tabulate=None, first=None):
+        """``first``: ``system.law_arrays(m, grid.t0)`` when the caller has it already."""
         self.system, self.m, self.grid, self.tabulate = system, m, grid, tabulate
         self.args = getattr(system, "args", None)
-        first = system.law_arrays(m, grid.t0)
+        first = system.law_arrays(m, grid.t0) if first is None else first
         self.sign = np.ascontiguousarray(first.sign, dtype=float)
         self.monotone = first.monotone
         self.timed_law = system.law.is_time_dependent
@@ -493,6 +494,8 @@ def compiled_events(specs, system, t0: float, x0: np.ndarray) -> tuple[tuple, st
 
 
 _UNIQUENESS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+#: The systems whose compiled model functions passed :func:`check_model` (per number of states).
+_MODEL_CHECKED: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 _STEP_DATA: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 #: What is kept per system object (the latest step sizes, θ and signs it ran with) in each of these.
 PER_SYSTEM_KEPT = 8
@@ -584,8 +587,10 @@ def _tail(tab: core.Tables, offset: int) -> core.Tables:
     return core.Tables(lb, ub, slb, sub, a, e)
 
 
-def _run_compiled(system, x0, grid, opts, rec, m, events, k_end, deadline):
+def _run_compiled(system, x0, grid, opts, rec, m, events, k_end, deadline, law0=None):
     """The compiled loop over the chunks; returns ``(code, step, compile_time, stats, carry)``.
+
+    ``law0``: the law's normal form at ``t0`` (:class:`StepTables`'s ``first``).
 
     Calls are cut at ``k_end`` (the step cap), every :data:`TIME_SLICE` steps when a
     ``deadline`` (``time.perf_counter`` value) is set, and resumed after the event
@@ -595,7 +600,7 @@ def _run_compiled(system, x0, grid, opts, rec, m, events, k_end, deadline):
     loop, tabulate, _, make_work = specialised_for(system, m, events.compiled if events else (), n=x0.size,
                                                    max_newton=opts.max_newton)
     work = (make_work(x0.size, m),) if make_work is not None else ()
-    tables = StepTables(system, m, grid, tabulate)
+    tables = StepTables(system, m, grid, tabulate, law0)
     data = step_data(system, grid, opts.theta, tables.sign, m)
     p = np.empty(0) if system.args is None else np.ascontiguousarray(system.args, dtype=float)
     core_grid = core.StepGrid(float(grid.t0), float(grid.h), float(grid.t1), int(grid.n_steps))
@@ -637,7 +642,11 @@ def _run_compiled(system, x0, grid, opts, rec, m, events, k_end, deadline):
 
 
 def check_model(system, x0, t0):
-    """Call a compiled model's functions once from Python: shapes and finiteness, errors naming the function."""
+    """Call a compiled model's functions once from Python: shapes and finiteness, errors naming the function.
+
+    Run once per system object and number of states (``_MODEL_CHECKED``): the types and shapes a model's
+    functions return do not change with the state, and the loop reports a later shape or value fault itself.
+    """
     n = x0.size
     m = np.atleast_1d(system.g_at(t0, x0)).size
     want = {"f": (n,), "g": (m,), "jac_f": (n, n), "jac_g": (m, n), "G": (n, m)}
@@ -777,7 +786,8 @@ def simulate_timestepping(
     positive_int(save_every, "save_every")
     Recorder.check_fits(grid, save_every, t_eval, n, m)
     idx, save_times = save_indices(grid, save_every, t_eval)
-    monotone = system.law_arrays(m, grid.t0).monotone
+    law0 = system.law_arrays(m, grid.t0)
+    monotone = law0.monotone
     use_compiled, reason = choose_loop(system, m, monotone, backend, backend_options, compiled)
     step_events = StepEvents(specs, system, grid, x0) if specs else None
     if use_compiled and step_events:
@@ -794,7 +804,7 @@ def simulate_timestepping(
                 raise ProblemError(f"compiled=True is not possible here: {why}")
             use_compiled, reason = False, why
     if use_compiled and not system.is_linear:
-        check_model(system, x0, grid.t0)
+        _per_system(_MODEL_CHECKED, system, x0.size, lambda: check_model(system, x0, grid.t0))
     rec = Recorder(idx, n, m)
     if rec.wants(0):
         y0 = system.g_at(grid.t0, x0) if not system.is_linear else system.C @ x0 + system.input_e(grid.t0)
@@ -807,7 +817,7 @@ def simulate_timestepping(
     if use_compiled:
         opts = step_options(system, theta, tol, newton, newton_tol, max_newton)
         code, step, compile_time, stats, carry = _run_compiled(system, x0, grid, opts, rec, m, step_events, k_end,
-                                                               deadline)
+                                                               deadline, law0)
         x_end, lam_end, mode_end = carry.x, carry.lam, carry.mode
         msg = ""
         backend_name = "closed_form (compiled)" if m == 1 else "lemke (compiled)"
@@ -818,7 +828,7 @@ def simulate_timestepping(
                 extras["p_matrix"] = unique
     else:
         extras["loop_reason"] = reason
-        tables = StepTables(system, m, grid)
+        tables = StepTables(system, m, grid, first=law0)
         solver = stepping.StepSolver(get_backend(backend, **(backend_options or {})), tol, system.is_linear,
                                      tables.sign)
         provider = (stepping.LTIProvider(system, grid, theta) if system.is_linear
