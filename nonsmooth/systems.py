@@ -132,6 +132,27 @@ class LinearSystem:
         """``e(t)``."""
         return self._input(self.e, t, "e", self.m)
 
+    def input_table(self, name: str, times: np.ndarray) -> np.ndarray:
+        """``a`` or ``e`` (``name``) at each of ``times``: a ``(len(times), size)`` array, checked once.
+
+        A callable input is called once per time (with ``args`` when the system has them) and the rows
+        are stacked; a faulty row is then named as :meth:`input_a` / :meth:`input_e` name it.
+        """
+        value, size = (self.a, self.n) if name == "a" else (self.e, self.m)
+        if not callable(value):
+            return np.tile(value, (times.size, 1))
+        ts = times.tolist()
+        try:
+            rows = np.array([value(t) for t in ts] if self.args is None else [value(t, self.args) for t in ts],
+                            dtype=float)
+        except (TypeError, ValueError):  # rows of different shapes, or not numbers: named below
+            rows = None
+        if rows is not None and rows.size == times.size * size and rows.shape[:1] == (times.size,):
+            return rows.reshape(times.size, size)
+        for t in ts:  # the first faulty row raises, naming its time
+            self._input(value, t, name, size)
+        raise ProblemError(f"{name}(t) must return shape ({size},) at every t")  # pragma: no cover - rows agree
+
     def _input(self, value, t, name, size):
         if not callable(value):
             return value

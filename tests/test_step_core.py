@@ -127,6 +127,21 @@ def test_time_dependent_inputs_keep_the_lti_path():
         assert np.ptp(a.x[-1000:, 1]) > 0.1  # the source keeps it moving
 
 
+@pytest.mark.parametrize("compiled", [None, False])
+def test_a_faulty_time_dependent_input_is_named_with_its_time(compiled):
+    """Inputs are tabulated chunk by chunk: a column or a scalar is a row, a wrong shape or NaN names its t."""
+    A, B, C = [[-1.0]], [[-1.0]], [[1.0]]
+    column = ns.LinearSystem(A, B, C, ns.Sign(), a=lambda t: np.array([[1.5]]), e=lambda t: 0.0)
+    r = ns.simulate(column, [0.0], (0.0, 40.0), h=1e-2, compiled=compiled)
+    assert r.x[-1, 0] == pytest.approx(0.5, abs=1e-9)  # x' = -x + 1.5 - 1 at rest
+    grows = ns.LinearSystem(A, B, C, ns.Sign(), e=lambda t: np.zeros(1 if t < 0.5 else 2))
+    with pytest.raises(ns.ProblemError, match=r"e\(t\) must return shape \(1,\), got \(2,\) at t = 0\.5"):
+        ns.simulate(grows, [0.0], (0.0, 1.0), h=1e-2, compiled=compiled)
+    nan = ns.LinearSystem(A, B, C, ns.Sign(), a=lambda t: np.array([np.nan if t > 0.25 else 0.0]))
+    with pytest.raises(ns.ProblemError, match=r"the input a\(t\) is NaN or inf at t = 0\.26"):
+        ns.simulate(nan, [0.0], (0.0, 1.0), h=1e-2, compiled=compiled)
+
+
 def test_a_time_dependent_input_with_args():
     A = np.array([[-1.0]])
     system = ns.LinearSystem(A, [[-1.0]], [[1.0]], ns.Sign(), a=lambda t, p: np.array([p[0]]), args=[3.0])

@@ -264,8 +264,7 @@ class StepTables:
             return self._none_a, self._none_e
         sysm = self.system
         times = np.asarray(self.grid.time(np.arange(k0, k1 + 1)), dtype=float)
-        a = np.array([sysm.input_a(t) for t in times]) if callable(sysm.a) else np.tile(sysm.a, (times.size, 1))
-        e = np.array([sysm.input_e(t) for t in times[1:]]) if callable(sysm.e) else np.tile(sysm.e, (times.size - 1, 1))
+        a, e = sysm.input_table("a", times), sysm.input_table("e", times[1:])
         for name, arr, ts in (("a", a, times), ("e", e, times[1:])):
             if not np.all(np.isfinite(arr)):
                 k = int(np.argmax(~np.all(np.isfinite(arr), axis=1)))
