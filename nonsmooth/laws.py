@@ -48,6 +48,13 @@ class LawArrays:
     def size(self) -> int:
         return self.sign.shape[0]
 
+    def copy(self) -> "LawArrays":
+        """The same normal form in new arrays (with :attr:`monotone` when it is known)."""
+        out = LawArrays(*(np.array(getattr(self, f)) for f in ("sign", "lb", "ub", "static_lb", "static_ub")))
+        if "monotone" in self.__dict__:
+            out.__dict__["monotone"] = self.__dict__["monotone"]  # what cached_property stores
+        return out
+
     @cached_property
     def monotone(self) -> bool:
         """Whether no component has a static interval larger than its dynamic one."""
@@ -56,7 +63,10 @@ class LawArrays:
 
 @functools.lru_cache(maxsize=256)
 def _constant_arrays(law: "Law", m: int) -> LawArrays:
-    """The normal form of a law without time-dependent bounds, built once per ``(law, m)``, read-only."""
+    """The normal form of a law without time-dependent bounds, built once per ``(law, m)``, read-only.
+
+    Never handed out: :meth:`Law.arrays` returns copies.
+    """
     out = law._arrays(m, 0.0, None)
     for name in ("sign", "lb", "ub", "static_lb", "static_ub"):
         getattr(out, name).flags.writeable = False
@@ -109,13 +119,15 @@ class Law:
     def arrays(self, m: int, t: float = 0.0, args=None) -> LawArrays:
         """Normal form for ``m`` components at time ``t`` (callable bounds get ``args`` when given).
 
-        A law without time-dependent bounds has one normal form per ``m``: it is built once (its
-        validation and arrays were a sixth of a short run's fixed cost) and its arrays are read-only.
+        A law without time-dependent bounds has one normal form per ``m``: it is validated and built
+        once (that was a sixth of a short run's fixed cost) and each call returns a copy, the caller's
+        to keep or change. (Not read-only views of one: numba types a read-only array apart, so every
+        compiled loop they reached would be compiled a second time.)
         """
         if self.is_time_dependent:
             return self._arrays(m, t, args)
         try:
-            return _constant_arrays(self, m)
+            return _constant_arrays(self, m).copy()
         except TypeError:  # an unhashable law (a user's subclass): built every time
             return self._arrays(m, t, args)
 

@@ -74,18 +74,25 @@ def test_time_dependent_relay_bounds():
     assert law.arrays(1, 0.5).lb[0] == -1.0 and law.arrays(1, 1.5).lb[0] == -2.0
 
 
-def test_a_constant_laws_normal_form_is_built_once_and_read_only():
-    """Constant bounds: one read-only normal form per (law, m); time-dependent ones are evaluated at each t."""
-    law = ns.Relay(-1.0, (2.0, 3.0))
+def test_a_constant_laws_normal_form_is_built_once_and_copied(monkeypatch):
+    """Constant bounds: validated and built once per (law, m), each call a writeable copy.
+
+    (numba types a read-only array apart: a loop it reached would compile twice.) Time-dependent
+    bounds are evaluated at each t.
+    """
+    built = []
+    build = ns.Relay._arrays
+    monkeypatch.setattr(ns.Relay, "_arrays", lambda self, *a: (built.append(a), build(self, *a))[1])
+    law = ns.Relay(-1.0, (2.0, 3.5))
     a = law.arrays(2)
-    assert law.arrays(2, 7.0) is a and ns.Relay(-1.0, (2.0, 3.0)).arrays(2) is a  # equal laws, one form
-    assert a.ub.tolist() == [2.0, 3.0] and a.monotone and law.arrays(2).sign.tolist() == [-1.0, -1.0]
-    with pytest.raises(ValueError, match="read-only"):
-        a.lb[0] = 5.0
+    a.lb[0] = 5.0  # the caller's copy
+    b = ns.Relay(-1.0, (2.0, 3.5)).arrays(2, 7.0)  # an equal law: the same form
+    assert len(built) == 1 and b.lb.tolist() == [-1.0, -1.0] and b.ub.tolist() == [2.0, 3.5] and b.monotone
+    assert b.lb.flags.writeable and b.lb is not law.arrays(2).lb and b.sign.tolist() == [-1.0, -1.0]
     with pytest.raises(ns.ProblemError):  # a failing size check is not cached as a success
         law.arrays(3)
     timed = ns.Relay(lambda t: -1.0 - t, 1.0)
-    assert timed.arrays(1, 0.0) is not timed.arrays(1, 0.0) and timed.arrays(1, 2.0).lb[0] == -3.0
+    assert timed.arrays(1, 2.0).lb[0] == -3.0 and timed.arrays(1, 0.0).lb[0] == -1.0 and len(built) == 4
 
 
 def test_linear_system_shapes_checked():
