@@ -187,7 +187,7 @@ def test_a_model_is_checked_once_per_system_and_a_failed_check_every_time(monkey
     calls = []
     checker = timestepping.check_model
     monkeypatch.setattr(timestepping, "check_model", lambda *a: (calls.append(a[0]), checker(*a))[1])
-    good = ns.NonlinearSystem(numba_models.f, [[0.0], [-1.0]], numba_models.g, ns.Sign(), args=[1.0, 0.1, 0.3])
+    good = friction_oscillator()  # the loop the tests above compiled
     for x0 in ([1.0, 0.0], [0.5, 0.2]):
         ns.simulate(good, x0, (0.0, 0.05), h=1e-2)
     assert calls == [good]
