@@ -355,6 +355,16 @@ def test_grid_times_of_an_array_are_the_loops_times_bit_for_bit():
     assert grid.time(k, out=out) is out and out.tobytes() == t.tobytes()
 
 
+def test_a_step_too_small_for_any_grid_is_a_clear_error():
+    """A subnormal h makes (t1 - t0)/h infinite: named, not an OverflowError from math.ceil (found by hypothesis)."""
+    system = ns.LinearSystem(A=[[-1.0]], B=[[-1.0]], C=[[1.0]], law=ns.Sign())
+    for h in (2.225073858507e-311, 5e-324, 1e-300):
+        with pytest.raises(ns.ProblemError, match=r"h = .* steps over t_span = \(0\.0, 0\.5\).*choose a larger h"):
+            ns.simulate(system, [1.0], (0.0, 0.5), h=h)
+    with pytest.raises(ns.ProblemError, match="choose a larger h"):
+        ns.simulate_batch(system, [[1.0], [2.0]], (0.0, 0.5), h=5e-324)
+
+
 def test_the_record_is_one_block_with_disjoint_aligned_fields():
     """A run's kept steps are views of one allocation, so a long record is backed by huge pages.
 

@@ -111,15 +111,22 @@ def _parameters(target):
     return inspect.signature(target).parameters
 
 
+@functools.lru_cache(maxsize=None)
+def _option_names(target) -> tuple[tuple[str, ...], frozenset, tuple[str, ...]]:
+    """A method's keyword options: in order, as a set, and those without a default."""
+    params = _parameters(target)
+    valid = tuple(p for p, v in params.items() if v.kind is v.KEYWORD_ONLY)
+    return valid, frozenset(valid), tuple(p for p in valid if params[p].default is params[p].empty)
+
+
 def _check_options(method: str, target, options: dict) -> None:
     """Misspelt or missing options are errors naming the valid ones (not TypeErrors from deep inside)."""
-    params = _parameters(target)
-    valid = [p for p, v in params.items() if v.kind is v.KEYWORD_ONLY]
-    unknown = sorted(set(options) - set(valid))
-    if unknown:
+    valid, known, required = _option_names(target)
+    if not known.issuperset(options):
+        unknown = sorted(set(options) - known)
         raise ProblemError(f"method {method!r} has no option {', '.join(map(repr, unknown))}; "
                            f"its options: {', '.join(valid)}")
-    missing = [p for p in valid if params[p].default is params[p].empty and p not in options]
+    missing = [p for p in required if p not in options]
     if missing:
         raise ProblemError(f"method {method!r} needs {', '.join(map(repr, missing))} (no default on purpose)")
 

@@ -101,11 +101,17 @@ class Grid:
     h: float
     n_steps: int
 
+    #: The most steps a grid may have (the loops count steps in int64).
+    MAX_STEPS = 2**62
+
     @classmethod
     def build(cls, t_span, h: float) -> "Grid":
         t0, t1 = t_span
-        n = max(1, math.ceil((t1 - t0) / h - 1e-9))
-        return cls(t0, t1, h, n)
+        steps = (t1 - t0) / h - 1e-9
+        if not steps < cls.MAX_STEPS:  # also inf (a subnormal h) and NaN
+            raise ProblemError(f"h = {h!r} gives {steps:.3g} steps over t_span = ({t0}, {t1}): more than "
+                               f"{cls.MAX_STEPS:.3g}; choose a larger h")
+        return cls(t0, t1, h, max(1, math.ceil(steps)))
 
     def time(self, k, out: np.ndarray | None = None) -> np.ndarray | float:
         """``step_time`` of step ``k`` (an index or an array of them; ``out``: where to write an array's)."""
@@ -117,8 +123,9 @@ class Grid:
         t[k >= self.n_steps] = self.t1
         return t
 
-    @property
+    @functools.cached_property
     def h_last(self) -> float:
+        """The last step's size (``t1 - t_{K-1}``: shorter than ``h`` when ``h`` does not divide the span)."""
         return float(self.time(self.n_steps) - self.time(self.n_steps - 1))
 
 
@@ -514,7 +521,7 @@ def _per_system(kept: "weakref.WeakKeyDictionary", system, key, build):
     return known[key]
 
 
-def lti_uniqueness(system, grid: Grid, theta: float, m: int) -> tuple[bool | None, str]:
+def lti_uniqueness(system, grid: Grid, theta: float, m: int, sign=None) -> tuple[bool | None, str]:
     """Whether an LTI system's step problems have one solution for every ``q``, and why not the compiled loop.
 
     ``diag(s) W`` a P-matrix (main and last step): one solution, the compiled loop's answer is the answer.
@@ -522,10 +529,11 @@ def lti_uniqueness(system, grid: Grid, theta: float, m: int) -> tuple[bool | Non
     set is convex and the compiled loop keeps the mode policy's first candidates (the previous mode, then
     one change) before Lemke — kept, and said in the result. Neither: a step may have several isolated
     solutions, which only the numpy loop's enumeration orders by the mode policy; the reason is returned.
+    ``sign``: the law's signs when the caller has them (else read from the law at ``t0``).
     """
     from ..onestep import is_p_matrix, is_psd
 
-    sign = np.asarray(system.law_arrays(m, grid.t0).sign, dtype=float)
+    sign = np.asarray(system.law_arrays(m, grid.t0).sign if sign is None else sign, dtype=float)
 
     def verdict():
         out = (True, "")
@@ -797,7 +805,7 @@ def simulate_timestepping(
             use_compiled, reason = False, why + "; numba functions run compiled"
     unique = None
     if use_compiled and system.is_linear and m > 1:
-        unique, why = lti_uniqueness(system, grid, theta, m)
+        unique, why = lti_uniqueness(system, grid, theta, m, law0.sign)
         if why:
             if compiled:
                 raise ProblemError(f"compiled=True is not possible here: {why}")
