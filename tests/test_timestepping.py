@@ -382,10 +382,12 @@ def test_the_record_is_one_block_with_disjoint_aligned_fields():
 
     fields = [getattr(rec, name) for name, _, _ in Recorder.FIELDS]
     block = owner(fields[0])
-    slack = Recorder.ALIGN * (len(fields) + 1)
+    slack = Recorder.ALIGN * len(fields)
     assert block.nbytes == Recorder.nbytes(S, n, m) <= sum(f.nbytes for f in fields) + slack
     spans = sorted((f.ctypes.data, f.ctypes.data + f.nbytes) for f in fields)
-    assert all(f.flags.c_contiguous and f.ctypes.data % Recorder.ALIGN == 0 and f.shape[0] == S for f in fields)
+    start = block.ctypes.data
+    assert all(f.flags.c_contiguous and f.flags.aligned and f.flags.writeable and f.shape[0] == S for f in fields)
+    assert all((f.ctypes.data - start) % Recorder.ALIGN == 0 and f.ctypes.data % 8 == 0 for f in fields)
     assert all(a[1] <= b[0] for a, b in zip(spans, spans[1:]))  # no two fields overlap
     assert rec.x.shape == (S, n) and rec.lam.shape == rec.mode.shape == (S, m) and rec.idx[-1] == 7 * (S - 1)
 

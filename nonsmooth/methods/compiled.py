@@ -47,6 +47,7 @@ saved Watt step). :func:`run_batch` maps the loop over a range of the members of
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import inspect
 import sys
@@ -722,8 +723,12 @@ def _no_bounds(times, p, lb, ub):
 # -- batches: the same loop, mapped over members -------------------------------------------------------
 
 
+@functools.lru_cache(maxsize=64)
 def no_events(n: int) -> "EventState":
-    """An :data:`EventState` with no event functions (the loops then skip the event check)."""
+    """An :data:`EventState` with no event functions (the loops then skip the event check).
+
+    One per ``n``, shared: a loop without events never reads or writes it (``HAS_EVENTS`` is false).
+    """
     return EventState(np.empty(0), np.empty(0), np.empty(0), np.empty(0, dtype=np.bool_), np.zeros(1, dtype=np.int64),
                       np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64), np.empty(0), np.empty(0),
                       np.empty((0, n)), np.empty((0, n)))

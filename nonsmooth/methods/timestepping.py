@@ -166,7 +166,9 @@ class Recorder:
     FIELDS = (("idx", np.int64, 1), ("t", np.float64, 1), ("x", np.float64, "n"), ("lam", np.float64, "m"),
               ("y", np.float64, "m"), ("residual", np.float64, 1), ("iterations", np.int64, 1),
               ("newton", np.int64, 1), ("mode", np.int8, "m"), ("ambiguous", np.bool_, 1))
-    ALIGN = 64
+    #: Each field starts at a multiple of this many bytes from the block's start (the block is float64,
+    #: so numpy aligns it for the 8-byte fields; an unaligned array would be another numba type).
+    ALIGN = 16
 
     @classmethod
     @functools.lru_cache(maxsize=64)  # a sweep of equal runs lays out the same block every call
@@ -183,7 +185,7 @@ class Recorder:
     @classmethod
     def nbytes(cls, S: int, n: int, m: int) -> int:
         """Bytes the record of ``S`` kept steps takes (indices, t, x, λ, y, residual, two counters, mode, ambiguity)."""
-        return cls._layout(S, n, m)[1] + cls.ALIGN
+        return -(-cls._layout(S, n, m)[1] // 8) * 8
 
     @classmethod
     def check_fits(cls, grid: Grid, save_every: int, t_eval, n: int, m: int) -> None:
@@ -194,11 +196,9 @@ class Recorder:
 
     def __init__(self, idx: np.ndarray, n: int, m: int):
         layout, size = self._layout(idx.size, n, m)
-        block = np.empty(size + self.ALIGN, dtype=np.uint8)
-        start = -block.ctypes.data % self.ALIGN
-        block = block[start:start + size]
-        for name, dtype, shape, offset, length in layout:
-            setattr(self, name, block[offset:offset + length].view(dtype).reshape(shape))
+        block = np.empty(-(-size // 8), dtype=np.float64)
+        for name, dtype, shape, offset, _ in layout:
+            setattr(self, name, np.ndarray(shape, dtype, block, offset))
         # Only the rows before ``pos`` are ever read (both loops write them in order): no fill needed.
         self.idx[:] = idx
         self.pos = 0
