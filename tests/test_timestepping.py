@@ -365,6 +365,17 @@ def test_a_step_too_small_for_any_grid_is_a_clear_error():
         ns.simulate_batch(system, [[1.0], [2.0]], (0.0, 0.5), h=5e-324)
 
 
+def test_malformed_t_eval_is_named_before_the_memory_check():
+    """A ragged or non-numeric t_eval: a ProblemError, not numpy's ValueError from counting it (found by fuzzing)."""
+    system = ns.LinearSystem(A=[[-1.0]], B=[[-1.0]], C=[[1.0]], law=ns.Sign())
+    for bad in ([[0.1], [0.2, 0.3]], [0.1, "a"], {"a": 1}):
+        with pytest.raises(ns.ProblemError, match="t_eval must be an array of times"):
+            ns.simulate(system, [1.0], (0.0, 0.5), h=0.1, t_eval=bad)
+    with pytest.raises(ns.ProblemError, match="non-decreasing finite times inside"):
+        ns.simulate(system, [1.0], (0.0, 0.5), h=0.1, t_eval=[0.3, 0.2])
+    assert ns.simulate(system, [1.0], (0.0, 0.5), h=0.1, t_eval=[[0.1], [0.25]]).t.tolist() == [0.1, 0.25]
+
+
 def test_the_record_is_one_block_with_disjoint_aligned_fields():
     """A run's kept steps are views of one allocation, so a long record is backed by huge pages.
 

@@ -129,17 +129,25 @@ class Grid:
         return float(self.time(self.n_steps) - self.time(self.n_steps - 1))
 
 
+def eval_times(grid: Grid, t_eval) -> np.ndarray | None:
+    """``t_eval`` as a flat float array, checked (non-decreasing, finite, inside the grid's span); or ``None``."""
+    if t_eval is None:
+        return None
+    try:
+        times = np.asarray(t_eval, dtype=float).ravel()
+    except (TypeError, ValueError):  # not numbers, or ragged
+        raise ProblemError(f"t_eval must be an array of times, got {type(t_eval).__name__}") from None
+    if (times.size == 0 or not np.all(np.isfinite(times)) or np.any(times < grid.t0) or np.any(times > grid.t1)
+            or np.any(np.diff(times) < 0)):
+        raise ProblemError(f"t_eval must be non-decreasing finite times inside t_span = ({grid.t0}, {grid.t1})")
+    return times
+
+
 def save_indices(grid: Grid, save_every: int, t_eval) -> tuple[np.ndarray, np.ndarray | None]:
-    """Step indices whose state is kept, and (for ``t_eval``) the requested times."""
+    """Step indices whose state is kept, and (for ``t_eval``, see :func:`eval_times`) the requested times."""
     K = grid.n_steps
     if t_eval is not None:
-        try:
-            times = np.asarray(t_eval, dtype=float).ravel()
-        except (TypeError, ValueError):
-            raise ProblemError(f"t_eval must be an array of times, got {type(t_eval).__name__}") from None
-        if (times.size == 0 or not np.all(np.isfinite(times)) or np.any(times < grid.t0) or np.any(times > grid.t1)
-                or np.any(np.diff(times) < 0)):
-            raise ProblemError(f"t_eval must be non-decreasing finite times inside t_span = ({grid.t0}, {grid.t1})")
+        times = eval_times(grid, t_eval)
         k = np.clip(np.floor((times - grid.t0) / grid.h + 1e-9).astype(np.int64), 0, K)
         idx = np.unique(np.concatenate([k, np.minimum(k + 1, K)]))
         return idx, times
@@ -791,6 +799,7 @@ def simulate_timestepping(
     grid = Grid.build(t_span, h)
     k_end = grid.n_steps if max_steps is None else min(grid.n_steps, max_steps)
     positive_int(save_every, "save_every")
+    t_eval = eval_times(grid, t_eval)  # checked before check_fits counts it
     Recorder.check_fits(grid, save_every, t_eval, n, m)
     idx, save_times = save_indices(grid, save_every, t_eval)
     law0 = system.law_arrays(m, grid.t0)
