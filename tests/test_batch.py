@@ -92,6 +92,12 @@ def test_bad_input_is_refused_before_any_work():
         ns.simulate_batch("drill", params={"gamma1": [0.1, 0.2], "M": [1.0, 2.0, 3.0]})
     with pytest.raises(ns.ProblemError, match="h is required"):
         ns.simulate_batch(watt, np.zeros((2, 3)), (0, 1))
+    for x0 in ([[0.0, 0.0, 0.0], [0.0, 1.0]], [[0.0, "a", 0.0]]):  # ragged, not numbers (found by fuzzing)
+        with pytest.raises(ns.ProblemError, match=r"x0 must be an \(n,\) or \(N, n\) array of numbers"):
+            ns.simulate_batch(watt, x0, (0, 1), h=1e-2)
+    for params in ("gamma1", [("gamma1", [0.1])], object()):
+        with pytest.raises(ns.ProblemError, match="params for a registered problem must be a dict"):
+            ns.simulate_batch("drill", params=params)
 
 
 def test_workers_limit_gives_the_same_members():

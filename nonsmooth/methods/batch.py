@@ -24,6 +24,7 @@ the core overlaps their steps — the same arithmetic per member, ≈ 1.8× the 
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
@@ -166,12 +167,18 @@ def _members(system_or_problem, x0, t_span, params):
     from ..registry import Problem, get_problem, problem_function, problem_parameters
 
     failures: dict[int, str] = {}
+    if x0 is not None:
+        try:
+            x0 = np.asarray(x0, dtype=float)
+        except (TypeError, ValueError):  # not numbers, or ragged rows
+            raise ProblemError(f"x0 must be an (n,) or (N, n) array of numbers, got {type(x0).__name__}") from None
     if isinstance(system_or_problem, str):
         name = system_or_problem
         valid = problem_parameters(name)
+        if params is not None and not isinstance(params, Mapping):
+            raise ProblemError(f"params for a registered problem must be a dict {{parameter name: (N,) values}}, "
+                               f"got {type(params).__name__}")
         params = {} if params is None else dict(params)
-        if not isinstance(params, dict):
-            raise ProblemError("params for a registered problem must be a dict {parameter name: (N,) values}")
         unknown = sorted(set(params) - set(valid))
         if unknown:
             raise ProblemError(f"problem {name!r} has no parameter {', '.join(map(repr, unknown))}; "
