@@ -406,6 +406,8 @@ def test_radau_arcs_agree_at_their_tolerance():
     (dict(rtol=1e-10, atol=1e-12, integrator="euler"), "integrator must be one of"),
     (dict(rtol=1e-10, atol=1e-12, drift_rate=-1), "drift_rate"),
     (dict(rtol=1e-10, atol=1e-12, t_eval=[0.5, 0.2]), "t_eval must be sorted"),
+    (dict(rtol=1e-10, atol=""), "atol must be a positive number or an"),  # these two found by fuzzing
+    (dict(rtol=1e-10, atol=1e-12, max_step="x"), "max_step must be a positive number"),
 ])
 def test_bad_options_are_problem_errors(options, match):
     sys = ns.LinearSystem(np.zeros((2, 2)), np.array([[-1.0], [0.0]]), np.array([[1.0, 0.0]]), ns.Sign())

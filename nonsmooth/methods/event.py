@@ -729,14 +729,21 @@ def simulate_event(
     D = np.asarray(system.D_matrix(1), dtype=float) if hasattr(system, "D_matrix") else np.zeros((1, 1))
     if np.any(D != 0):
         raise ProblemError("the event-driven reference needs D = 0 (y = g(t, x) independent of λ)")
-    atol_arr = np.asarray(atol, dtype=float)
+    try:
+        atol_arr = np.asarray(atol, dtype=float)
+    except (TypeError, ValueError):  # not numbers, or ragged
+        raise ProblemError(f"atol must be a positive number or an (n,) array of them, got {atol!r}") from None
     if atol_arr.ndim == 0:
         atol = positive(atol, "atol")
     else:
         atol = as_vector(atol, "atol", size=n)
         if np.any(atol <= 0):
             raise ProblemError("atol must be positive")
-    max_step = positive(max_step, "max_step") if np.isfinite(max_step) else np.inf
+    try:
+        unbounded = float(max_step) == np.inf
+    except (TypeError, ValueError):
+        raise ProblemError(f"max_step must be a positive number (or inf), got {max_step!r}") from None
+    max_step = np.inf if unbounded else positive(max_step, "max_step")
     try:
         drift_rate = float(drift_rate)
     except (TypeError, ValueError):
