@@ -244,6 +244,19 @@ def test_stepper_on_the_drill_with_new_parameters_between_steps():
         ns.Stepper(drill.system, drill.x0, h=0.0)
 
 
+def test_a_stepper_refuses_what_would_never_end_or_never_advance():
+    """advance_to(inf) returned at once, and a step below t's resolution looped forever (found by fuzzing)."""
+    system = ns.LinearSystem(A=[[-1.0]], B=[[-1.0]], C=[[1.0]], law=ns.Sign())
+    stepper = ns.Stepper(system, [1.0], h=0.1)
+    for t in (np.inf, 1e300):
+        with pytest.raises(ns.ProblemError, match="takes more than .* steps of h = 0.1"):
+            stepper.advance_to(t)
+    late = ns.Stepper(system, [1.0], 1e10, h=0.1)
+    with pytest.raises(ns.ProblemError, match="does not advance t = 10000000000.0"):
+        late.step(1e-300)
+    assert late.t == 1e10 and late.n_steps == 0 and stepper.advance_to(0.25).n_steps == 3
+
+
 def test_a_compiled_model_that_changes_shape_mid_run_is_stopped_not_read_past():
     from numba_models import f_shrinks, g
 

@@ -183,6 +183,8 @@ class Stepper:
             A model function raised or returned a wrong shape.
         """
         h = self.h if h is None else positive(h, "h")
+        if not self.t + h > self.t:  # below the resolution of t: the step would not advance time
+            raise ProblemError(f"h = {h!r} does not advance t = {self.t!r} (below its floating-point resolution)")
         grid = Grid(self.t, self.t + h, h, 1)
         tables = StepTables(self._system, self.m, grid)
         rec = Recorder(np.array([1]), self.n, self.m)
@@ -213,6 +215,8 @@ class Stepper:
             raise ProblemError(f"t must be a number, got {t!r}") from None
         if not t >= self.t:
             raise ProblemError(f"t must be at least the current time {self.t:.6g}, got {t!r}")
+        if not (t - self.t) / self.h < Grid.MAX_STEPS:  # also t = inf: refused, as simulate refuses such a span
+            raise ProblemError(f"advancing to t = {t!r} takes more than {Grid.MAX_STEPS:.3g} steps of h = {self.h!r}")
         while t - self.t > 1e-12 * max(1.0, abs(t)):
             self.step(min(self.h, t - self.t))
         return self
