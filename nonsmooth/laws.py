@@ -49,11 +49,8 @@ class LawArrays:
         return self.sign.shape[0]
 
     def copy(self) -> "LawArrays":
-        """The same normal form in new arrays (with :attr:`monotone` when it is known)."""
-        out = LawArrays(*(np.array(getattr(self, f)) for f in ("sign", "lb", "ub", "static_lb", "static_ub")))
-        if "monotone" in self.__dict__:
-            out.__dict__["monotone"] = self.__dict__["monotone"]  # what cached_property stores
-        return out
+        """The same normal form in new arrays."""
+        return LawArrays(*(np.array(getattr(self, f)) for f in ("sign", "lb", "ub", "static_lb", "static_ub")))
 
     @cached_property
     def monotone(self) -> bool:
@@ -70,7 +67,6 @@ def _constant_arrays(law: "Law", m: int) -> LawArrays:
     out = law._arrays(m, 0.0, None)
     for name in ("sign", "lb", "ub", "static_lb", "static_ub"):
         getattr(out, name).flags.writeable = False
-    out.monotone  # noqa: B018 - computed now, with the arrays
     return out
 
 

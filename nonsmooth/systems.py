@@ -149,9 +149,9 @@ class LinearSystem:
             rows = None
         if rows is not None and rows.size == times.size * size and rows.shape[:1] == (times.size,):
             return rows.reshape(times.size, size)
-        for t in ts:  # the first faulty row raises, naming its time
-            self._input(value, t, name, size)
-        raise ProblemError(f"{name}(t) must return shape ({size},) at every t")  # pragma: no cover - rows agree
+        # rows of mixed shapes ((m,) at one t, (1, m) at another) or a faulty one: row by row, as input_e
+        # reads them; the first faulty row raises, naming its time
+        return np.array([self._input(value, t, name, size) for t in ts]).reshape(times.size, size)
 
     def _input(self, value, t, name, size):
         if not callable(value):

@@ -134,6 +134,9 @@ def test_a_faulty_time_dependent_input_is_named_with_its_time(compiled):
     column = ns.LinearSystem(A, B, C, ns.Sign(), a=lambda t: np.array([[1.5]]), e=lambda t: 0.0)
     r = ns.simulate(column, [0.0], (0.0, 40.0), h=1e-2, compiled=compiled)
     assert r.x[-1, 0] == pytest.approx(0.5, abs=1e-9)  # x' = -x + 1.5 - 1 at rest
+    mixed = ns.LinearSystem(A, B, C, ns.Sign(), a=lambda t: np.array([1.5]) if t < 0.3 else np.array([[1.5]]))
+    r = ns.simulate(mixed, [0.0], (0.0, 40.0), h=1e-2, compiled=compiled)  # (1,) then (1, 1): rows as a(t) reads
+    assert r.success and r.x[-1, 0] == pytest.approx(0.5, abs=1e-9)
     grows = ns.LinearSystem(A, B, C, ns.Sign(), e=lambda t: np.zeros(1 if t < 0.5 else 2))
     with pytest.raises(ns.ProblemError, match=r"e\(t\) must return shape \(1,\), got \(2,\) at t = 0\.5"):
         ns.simulate(grows, [0.0], (0.0, 1.0), h=1e-2, compiled=compiled)

@@ -165,8 +165,8 @@ class Recorder:
     advises the kernel to back an allocation of 4 MiB or more with transparent huge pages, so a long
     record faults in 2 MiB pages, a few hundred times fewer faults than one 4 KiB page at a time
     for eight separate arrays below that size. Measured on the Watt governor, 300 000 steps all
-    kept: 4 300-5 000 page faults and 86-137 ns/step with separate arrays, 1 400-2 000 faults
-    (0 once the allocator reuses a freed record) and 35-80 ns/step with one. The price: a field a
+    kept: 4 300-5 000 page faults and 86-137 ns/step with separate arrays, 1 000-2 000 faults on
+    the first two calls (0 once the allocator reuses a freed record) and 35-80 ns/step with one. The price: a field a
     caller keeps holds the whole block (``nbytes``) alive.
     """
 
