@@ -61,7 +61,7 @@ import numpy as np
 from ..results import MODE_INTERIOR
 from . import kernels
 from .kernels import residual_from, solve_box, solve_scalar
-from .lowlevel import borrowed, fill
+from .lowlevel import borrowed, fill, stack_array
 
 # -- named state (numba types them as named tuples; defined here so cached code can refer to them) ------
 
@@ -113,6 +113,7 @@ HAS_ARGS = LINEAR = CONSTANT_G = False
 #: The number of states and of law components when the loop is compiled for them (a nonlinear model: its
 #: functions fix them), else 0 (read from the arrays). Compile-time constants: LLVM unrolls the small loops.
 N_FIXED = M_FIXED = 0
+M_FIXED_1 = 1
 #: Whether the nonlinear loop checks a single-linearisation step (``max_newton == 1``: ``newton="once"``)
 #: against the step equations; a loop specialised for full Newton leaves the check out (compile time).
 CHECK_ONCE = True
@@ -157,6 +158,11 @@ def summarise(t, x, switched, interior, summ):
         summ[SUMM_MIN + n + i] = max(summ[SUMM_MIN + n + i], x[i])
 
 
+#: The largest dimension (``n`` and ``m``) for which a loop compiled for fixed dimensions keeps its step's
+#: work arrays in its stack frame (:func:`stack_work`); ``n = 12``: the 12 × 12 ``J`` and ``∂f/∂x`` 1.2 KiB each.
+STACK_WORK_MAX = 12
+STACK_WORK = False
+
 #: The step loop's work arrays (:func:`make_work`): the iterate, the step's problem, and the model's values
 #: ``f``, ``∂f/∂x``, ``G``, ``g``, ``∂g/∂x`` at the iterate (:func:`~nonsmooth.methods.lowlevel.fill`).
 Work = namedtuple("Work", "xi lam_i mode_i explicit y x_free qs H M J rhs box fx Jf Gx gv gx")
@@ -181,6 +187,28 @@ def make_work(n, m):
                 np.empty(n), np.empty((n, n)), np.empty((n, m)), np.empty(m), np.empty((m, n)))
 
 
+@numba.njit(cache=True, inline="always")
+def stack_work(work, n, m, m1):
+    """:data:`Work` for ``n`` states and ``m`` law components in the caller's stack frame.
+
+    ``m1 = m + 1``: the columns of ``rhs``; all three compile-time constants (numba's arithmetic on two
+    constants is not one).
+    The fields are :func:`~nonsmooth.methods.lowlevel.stack_array`'s, ``explicit`` zero as in
+    :func:`make_work`; ``box`` (the ``m > 1`` solve's, passed to functions that are not inlined) is
+    ``work``'s. Where every index into them is a constant LLVM keeps them in registers: the drill's step
+    (``n = 3``, ``m = 1``, h = 1e-4) 136–145 → 110–116 ns, alternated with the work arrays passed in
+    (docs/performance.md).
+    """
+    explicit = stack_array(work.xi, n, 0)
+    for i in range(n):
+        explicit[i] = 0.0
+    return Work(stack_array(work.xi, n, 0), stack_array(work.lam_i, m, 0), stack_array(work.mode_i, m, 0), explicit,
+                stack_array(work.y, m, 0), stack_array(work.x_free, n, 0), stack_array(work.qs, m, 0),
+                stack_array(work.H, n, m), stack_array(work.M, m, m), stack_array(work.J, n, n),
+                stack_array(work.rhs, n, m1), work.box, stack_array(work.fx, n, 0), stack_array(work.Jf, n, n),
+                stack_array(work.Gx, n, m), stack_array(work.gv, m, 0), stack_array(work.gx, m, n))
+
+
 def steps(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev, work):
     """Steps ``k0 ≤ k < k1``; returns ``(code, step)`` (``code == OK`` and ``step = k1`` when all succeeded).
 
@@ -191,6 +219,8 @@ def steps(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev, work):
     """
     data, p, tab, carry, rec, summ, ev, work = (borrowed(data), borrowed(p), borrowed(tab), borrowed(carry),
                                                 borrowed(rec), borrowed(summ), borrowed(ev), borrowed(work))
+    if STACK_WORK:  # a compile-time constant: fixed, small dimensions (specialise)
+        work = stack_work(work, N_FIXED, M_FIXED, M_FIXED_1)
     x, lam, mode, counters = carry
     n = N_FIXED if N_FIXED > 0 else x.shape[0]
     m = M_FIXED if M_FIXED > 0 else lam.shape[0]
@@ -983,7 +1013,9 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
     g = dict(globals())
     g.update(fns)
     g.update(HAS_ARGS=has_args, CONSTANT_G=constant_G, LINEAR=kind != "nonlinear", SCALAR_STEP=scalar,
-             HAS_EVENTS=len(events) > 0, N_FIXED=int(dims[0]), M_FIXED=int(dims[1]), CHECK_ONCE=check_once,
+             HAS_EVENTS=len(events) > 0, N_FIXED=int(dims[0]), M_FIXED=int(dims[1]), M_FIXED_1=int(dims[1]) + 1,
+             CHECK_ONCE=check_once,
+             STACK_WORK=kind == "nonlinear" and 0 < min(dims) and max(dims) <= STACK_WORK_MAX,
              WORK_ARGUMENT=kind != "lti_scalar")
     if kind == "lti_scalar":
         plan = []

@@ -474,7 +474,32 @@ def solve_dense(A, X, n, r):
                     X[0, j] = i00 * b0 + i01 * b1
                     X[1, j] = i10 * b0 + i11 * b1
                 return True
+    if n == 2 or n == 3:
+        return gauss_by_copy(A, X, n, r)
     return gauss_solve(A, X, n, r)
+
+
+@_inline
+def gauss_by_copy(A, X, n, r):
+    """:func:`gauss_solve` on copies of ``A`` and ``X``, the solution copied back.
+
+    ``A`` and ``X`` themselves are then only indexed at constant positions for constant ``n`` and ``r`` (the
+    pivoting's row swaps index at run time), and not passed on, which lets LLVM keep them in registers
+    (:func:`~nonsmooth.methods.lowlevel.stack_array`). For the rare ill-conditioned step only: allocates.
+    """
+    LU = np.empty((n, n))
+    B = np.empty((n, r))
+    for i in range(n):
+        for j in range(n):
+            LU[i, j] = A[i, j]
+        for j in range(r):
+            B[i, j] = X[i, j]
+    if not gauss_solve_inplace(LU, B):
+        return False
+    for i in range(n):
+        for j in range(r):
+            X[i, j] = B[i, j]
+    return True
 
 
 @_njit

@@ -1,4 +1,4 @@
-r"""Two numba building blocks of the compiled loops: borrowed array views, and model results copied into work arrays.
+r"""Three numba building blocks of the compiled loops: borrowed views, model results into work arrays, stack arrays.
 
 **Borrowed views** — no reference counting inside a step.
 
@@ -26,6 +26,19 @@ returns a tuple allocates nothing, where each ``np.empty`` result costs an
 allocation and a free (≈ 40 ns each in the drill's loop, 4 per Newton
 iteration). :func:`fill` copies either into the loop's work array and reports
 a size mismatch, so a short result is never read past its end.
+
+**Scratch arrays in registers** — :func:`stack_array`. An array passed in (the
+work arrays) lives in memory LLVM must assume any store may alias: every value
+of a Newton iteration — ``f``, ``∂f/∂x``, the 3×3 system, its solution, the
+one-step problem, the new iterate — is stored and loaded again on the
+iteration's dependency chain. An array of a compile-time constant shape
+allocated *in the compiled function's stack frame* and only ever indexed at
+constant positions (loops over compile-time constant dimensions, unrolled) is
+promoted by LLVM to registers. A drill step written with work arrays measured
+124–141 ns, with stack arrays 67 ns (written with scalars: 49–53 ns). The
+promotion needs every access at a constant index and no pointer passed to a
+function that is not inlined; an array that escapes stays correct, in memory.
+Stack memory dies with the call: such an array must not be returned or kept.
 """
 
 from __future__ import annotations
@@ -48,6 +61,37 @@ def _strip(context, builder, ty, value):
             value = builder.insert_value(value, part, i)
         return value
     return value
+
+
+@intrinsic
+def stack_array(typingctx, like, rows, cols):
+    """A C-contiguous ``rows × cols`` array of ``like``'s dtype in the calling function's stack frame.
+
+    ``cols = 0``: a vector of ``rows`` items. ``rows`` and ``cols`` must be compile-time constants
+    (literal integers, or module constants numba freezes); uninitialised; valid until the function that
+    the call is compiled into (after inlining) returns (see the module docstring).
+    """
+    if not (isinstance(like, types.Array) and isinstance(rows, types.IntegerLiteral)
+            and isinstance(cols, types.IntegerLiteral)):
+        return None
+    R, C = rows.literal_value, cols.literal_value
+    if R < 0 or C < 0:
+        return None
+    arrty = types.Array(like.dtype, 1 if C == 0 else 2, "C")
+
+    def codegen(context, builder, signature, args):
+        item = context.get_abi_sizeof(context.get_data_type(like.dtype))
+        data = cgutils.alloca_once(builder, context.get_data_type(like.dtype), size=max(1, R * max(C, 1)))
+        ary = context.make_array(arrty)(context, builder)
+        const = lambda v: context.get_constant(types.intp, v)  # noqa: E731
+        if C == 0:
+            shape, strides = [const(R)], [const(item)]
+        else:
+            shape, strides = [const(R), const(C)], [const(C * item), const(item)]
+        context.populate_array(ary, data=data, shape=shape, strides=strides, itemsize=const(item), meminfo=None)
+        return ary._getvalue()
+
+    return arrty(like, rows, cols), codegen
 
 
 @intrinsic
