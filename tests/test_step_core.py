@@ -432,3 +432,28 @@ def test_the_same_model_objects_find_their_loop_without_hashing_sources_again(mo
                                ns.Relay(numba_models.lb, numba_models.ub), args=[1.0, 0.1, 0.3])
     with pytest.raises(AssertionError, match="source was read"):
         timestepping.specialised_for(other, 1, (), n=2, max_newton=50)
+
+
+def test_a_newton_matrix_with_nearly_dependent_rows_takes_elimination_in_the_loop_as_in_numpy():
+    """The compiled loop's 3×3 Newton solve when the cofactor route's guard refuses it (stack work arrays).
+
+    The loop keeps its step's arrays in its stack frame and solves an ill-proportioned ``J`` by elimination
+    on copies (kernels.gauss_by_copy); a copy not written back, or a wrong one, changes the trajectory. The
+    guard's ratio is computed here from the model's Jacobian, so the test knows the route is taken.
+    """
+    from nonsmooth.methods import kernels
+
+    K, friction, h = 1e5, 0.2, 0.1
+    system = ns.NonlinearSystem(numba_models.f_skewed, [[0.0], [-1.0], [0.0]], numba_models.g_second,
+                                ns.Relay(numba_models.lb_skewed, numba_models.ub_skewed),
+                                jac_f=numba_models.jac_f_skewed, args=[K, friction])
+    x0 = np.array([0.0, 0.3, 1.0])
+    J = np.eye(3) - h * np.array(numba_models.jac_f_skewed(0.0, x0, np.array([K, friction])))
+    assert abs(np.linalg.det(J)) / np.prod(np.abs(J).max(axis=1)) < kernels.COFACTOR_MIN_RATIO
+    a = ns.simulate(system, x0, (0.0, 3.0), h=h)
+    b = ns.simulate(system, x0, (0.0, 3.0), h=h, compiled=False)
+    assert a.extras["loop"] == "compiled" and b.extras["loop"] == "numpy" and a.success and b.success
+    assert np.abs(a.x[:, 0]).max() > 1e3, "x0 moves by K ∫ x1: the large entry of J is exercised"
+    np.testing.assert_allclose(a.x, b.x, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(a.lam[1:], b.lam[1:], rtol=0, atol=1e-9)
+    assert a.mode[1, 0] != MODE_INTERIOR and a.mode[-1, 0] == MODE_INTERIOR, "slipping first, then stuck at x1 = 0"
