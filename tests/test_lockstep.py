@@ -65,10 +65,13 @@ def simulate_alone(problem, x0):
             ns.simulate(problem, x0=x0, t_span=T_SPAN, h=1e-3, t_eval=T_EVAL))
 
 
-@pytest.mark.parametrize("lanes", [None, 5])
-def test_members_differing_by_x0_equal_simulate(monkeypatch, kernels_used, lanes):
+@pytest.mark.parametrize("lanes, records", [(None, "stack"), (5, "stack"), (None, "heap")])
+def test_members_differing_by_x0_equal_simulate(monkeypatch, kernels_used, lanes, records):
+    """Also with the block's records on the heap (the kernel for records too large for its stack frame)."""
     if lanes is not None:
         monkeypatch.setattr(lockstep, "BLOCK", lanes)
+    if records == "heap":
+        monkeypatch.setattr(lockstep, "STACK_LANES_MAX_BYTES", 0)
     p = ns.get_problem("watt")
     x0 = p.x0 + 0.4 * np.random.default_rng(7).normal(size=(N, 3))
     kwargs = dict(system_or_problem="watt", x0=x0, t_span=T_SPAN, h=1e-3, t_eval=T_EVAL)

@@ -74,7 +74,7 @@ from .compiled import (
     SUMM_T_FROM,
 )
 from .kernels import solve_scalar, step_time
-from .lowlevel import borrowed
+from .lowlevel import borrowed, stack_array
 
 #: Members per block (the lanes), a compile-time constant of a kernel (:func:`kernel`). Watt on one core
 #: (ns per trajectory-step; the per-member kernel: 31–37): 1 lane → 36, 2 → 23, 4 → 19.4, 8 → 17.8,
@@ -110,6 +110,14 @@ def layout(n: int) -> Layout:
 # Bound by :func:`kernel` (compile-time constants of one kernel): the states, the lanes, the record's
 # columns (:func:`layout`, as ``COL``), and the compiled functions that call each other.
 NSTATE, LANES, SHARED = 3, 8, False
+#: The lane record's columns (``COL.WIDTH`` as a constant of its own), and whether the block's records live in
+#: the kernel's stack frame: memory LLVM knows no other array aliases, so it need not reload a lane's values
+#: after every store into the members' arrays (Watt, one core: 16.6–17.8 → 15.0–16.0 ns per trajectory-step,
+#: alternated). Up to :data:`STACK_LANES_MAX_BYTES`: 16 lanes of ``n = 3`` take 8.4 kB, ``n ≥ 14`` does not fit;
+#: larger records stay on the heap, away from the threads' stacks.
+WIDTH = 1
+STACK_LANES = False
+STACK_LANES_MAX_BYTES = 64 * 1024
 N_SQUARED = NSTATE * NSTATE
 COL = layout(NSTATE)
 RUN_BLOCK = None
@@ -171,8 +179,15 @@ def run_block(start, count, grid, opts, datas, tabs, X, LAM, MODE, COUNTERS, SUM
     seg = settle_every if settle_tol > 0.0 else n_steps
     S = rec_idx.shape[0]
     summarised = SUMM.shape[1] > 0
-    lane = np.empty((L, c.WIDTH))
-    flag = np.zeros((L, F_WIDTH), dtype=np.int8)
+    if STACK_LANES:  # a compile-time constant (kernel)
+        lane = stack_array(X, LANES, WIDTH)
+        flag = stack_array(MODE, LANES, F_WIDTH)
+        for b in range(L):
+            for j in range(F_WIDTH):
+                flag[b, j] = 0
+    else:
+        lane = np.empty((L, c.WIDTH))
+        flag = np.zeros((L, F_WIDTH), dtype=np.int8)
     live = np.empty(L, dtype=np.uint64)
     for b in range(count):
         i = start + b
@@ -417,7 +432,8 @@ def kernel(n: int, shared: bool, lanes: int | None = None):
     (:func:`~nonsmooth.methods.compiled._own_sources_digest`), ``n`` and the lane count.
     """
     lanes = BLOCK if lanes is None else int(lanes)
-    key = (n, bool(shared), lanes)
+    width = layout(n).WIDTH
+    key = (n, bool(shared), lanes, lanes * width * 8 <= STACK_LANES_MAX_BYTES)
     if key not in _KERNELS:
         digest = hashlib.sha256(core._own_sources_digest())
         with open(__file__, "rb") as fh:
@@ -425,7 +441,8 @@ def kernel(n: int, shared: bool, lanes: int | None = None):
         digest.update(repr((numba.__version__, key)).encode())
         tag = digest.hexdigest()[:20]
         g = dict(globals())
-        g.update(LANES=lanes, NSTATE=n, N_SQUARED=n * n, SHARED=bool(shared), COL=layout(n))
+        g.update(LANES=lanes, NSTATE=n, N_SQUARED=n * n, SHARED=bool(shared), COL=layout(n), WIDTH=width,
+                 STACK_LANES=key[3])
         for name in ("leave", "store_record", "last_step_free", "last_step_update"):
             g[name] = core._bind(globals()[name], g, name, tag, cache=True)
         g["free_state"] = core._bind(free_state, g, "free_state", tag, cache=True, inline=True)
