@@ -193,6 +193,7 @@ def stack_work(work, n, m, m1):
 
     ``m1 = m + 1``: the columns of ``rhs``; all three compile-time constants (numba's arithmetic on two
     constants is not one).
+
     The fields are :func:`~nonsmooth.methods.lowlevel.stack_array`'s, ``explicit`` zero as in
     :func:`make_work`; ``box`` (the ``m > 1`` solve's, passed to functions that are not inlined) is
     ``work``'s. Where every index into them is a constant LLVM keeps them in registers: the drill's step

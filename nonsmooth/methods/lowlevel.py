@@ -34,8 +34,9 @@ one-step problem, the new iterate — is stored and loaded again on the
 iteration's dependency chain. An array of a compile-time constant shape
 allocated *in the compiled function's stack frame* and only ever indexed at
 constant positions (loops over compile-time constant dimensions, unrolled) is
-promoted by LLVM to registers. A drill step written with work arrays measured
-124–141 ns, with stack arrays 67 ns (written with scalars: 49–53 ns). The
+promoted by LLVM to registers. A stand-alone drill step written with work arrays
+measured 124–141 ns, with stack arrays 81 ns (67 without the library's checks;
+written with scalars: 49–53 ns). The
 promotion needs every access at a constant index and no pointer passed to a
 function that is not inlined; an array that escapes stays correct, in memory.
 Stack memory dies with the call: such an array must not be returned or kept.
