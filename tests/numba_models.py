@@ -149,9 +149,10 @@ def f_tuple_long(t, x, p):
 
 
 # -- a 3-state model whose Newton matrix has nearly dependent rows (the elimination route of the 3×3 solve) ---
-# x0' = −K x1, x1' = −x1 + ½ sin x2 − λ, x2' = −x2, λ ∈ friction · Sign(x1), p = (K, friction): with h K = 10⁴
-# the Newton matrix J = I − h ∂f/∂x is [[1, hK, 0], [0, 1 + h, −½h cos x2], [0, 0, 1 + h]], whose
-# |det J| / ∏ max_j |J_ij| ≈ 10⁻⁴ is below the cofactor route's guard.
+# x0' = −K x1, x1' = −x1 + ½ sin x2 − λ, x2' = −x2, λ ∈ friction · Sign(x1) (g_tuple, the bounds lb and ub),
+# p = (K, unused, friction). With h K = 10⁴ the Newton matrix J = I − h ∂f/∂x is
+# [[1, hK, 0], [0, 1 + h, −½h cos x2], [0, 0, 1 + h]], whose |det J| / ∏ max_j |J_ij| ≈ 10⁻⁴ is below the
+# cofactor route's guard.
 
 
 @numba.njit(cache=True)
@@ -163,17 +164,3 @@ def f_skewed(t, x, p):
 def jac_f_skewed(t, x, p):
     return ((0.0, -p[0], 0.0), (0.0, -1.0, 0.5 * np.cos(x[2])), (0.0, 0.0, -1.0))
 
-
-@numba.njit(cache=True)
-def g_second(t, x, p):
-    return (x[1],)
-
-
-@numba.njit(cache=True)
-def lb_skewed(t, p):
-    return -p[1]
-
-
-@numba.njit(cache=True)
-def ub_skewed(t, p):
-    return p[1]

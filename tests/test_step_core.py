@@ -444,11 +444,11 @@ def test_a_newton_matrix_with_nearly_dependent_rows_takes_elimination_in_the_loo
     from nonsmooth.methods import kernels
 
     K, friction, h = 1e5, 0.2, 0.1
-    system = ns.NonlinearSystem(numba_models.f_skewed, [[0.0], [-1.0], [0.0]], numba_models.g_second,
-                                ns.Relay(numba_models.lb_skewed, numba_models.ub_skewed),
-                                jac_f=numba_models.jac_f_skewed, args=[K, friction])
+    system = ns.NonlinearSystem(numba_models.f_skewed, [[0.0], [-1.0], [0.0]], numba_models.g_tuple,
+                                ns.Relay(numba_models.lb, numba_models.ub),
+                                jac_f=numba_models.jac_f_skewed, args=[K, 0.0, friction])
     x0 = np.array([0.0, 0.3, 1.0])
-    J = np.eye(3) - h * np.array(numba_models.jac_f_skewed(0.0, x0, np.array([K, friction])))
+    J = np.eye(3) - h * np.array(numba_models.jac_f_skewed(0.0, x0, np.array([K, 0.0, friction])))
     assert abs(np.linalg.det(J)) / np.prod(np.abs(J).max(axis=1)) < kernels.COFACTOR_MIN_RATIO
     a = ns.simulate(system, x0, (0.0, 3.0), h=h)
     b = ns.simulate(system, x0, (0.0, 3.0), h=h, compiled=False)
