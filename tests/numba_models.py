@@ -164,3 +164,18 @@ def f_skewed(t, x, p):
 def jac_f_skewed(t, x, p):
     return ((0.0, -p[0], 0.0), (0.0, -1.0, 0.5 * np.cos(x[2])), (0.0, 0.0, -1.0))
 
+
+
+# -- two pendulums coupled by a spring, each with dry friction of its own (n = 4, m = 2) ---------------------
+# x = (q1, v1, q2, v2): q_i' = v_i, v_i' = −sin q_i − c v_i ± k (q2 − q1) − λ_i, λ_i ∈ μ Sign(v_i); p = (k, c).
+
+
+@numba.njit(cache=True)
+def f_coupled(t, x, p):
+    spring = p[0] * (x[2] - x[0])
+    return (x[1], -np.sin(x[0]) - p[1] * x[1] + spring, x[3], -np.sin(x[2]) - p[1] * x[3] - spring)
+
+
+@numba.njit(cache=True)
+def g_velocities(t, x, p):
+    return (x[1], x[3])

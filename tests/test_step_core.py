@@ -457,3 +457,24 @@ def test_a_newton_matrix_with_nearly_dependent_rows_takes_elimination_in_the_loo
     np.testing.assert_allclose(a.x, b.x, rtol=1e-10, atol=1e-10)
     np.testing.assert_allclose(a.lam[1:], b.lam[1:], rtol=0, atol=1e-9)
     assert a.mode[1, 0] != MODE_INTERIOR and a.mode[-1, 0] == MODE_INTERIOR, "slipping first, then stuck at x1 = 0"
+
+
+def test_a_nonlinear_model_with_two_law_components_in_the_compiled_loop_as_in_numpy():
+    """n = 4, m = 2, a nonlinear model: the m > 1 solve (previous mode, then Lemke) on the stack work arrays.
+
+    Each pendulum sticks and slips on its own, so the modes change component by component and the
+    previous mode's guess both holds and fails (then Lemke); the two loops agree step by step.
+    """
+    system = ns.NonlinearSystem(numba_models.f_coupled, [[0.0, 0.0], [-1.0, 0.0], [0.0, 0.0], [0.0, -1.0]],
+                                numba_models.g_velocities, ns.Relay(-0.3, 0.3), args=[0.5, 0.05])
+    x0 = [1.2, 0.0, -0.4, 0.3]
+    a = ns.simulate(system, x0, (0.0, 12.0), h=1e-2)
+    b = ns.simulate(system, x0, (0.0, 12.0), h=1e-2, compiled=False)
+    assert a.extras["loop"] == "compiled" and b.extras["loop"] == "numpy" and a.success and b.success
+    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(a.lam[1:], b.lam[1:], rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(a.mode[1:], b.mode[1:])
+    stuck = a.mode[1:] == MODE_INTERIOR
+    assert stuck.any(axis=0).all() and (~stuck).any(axis=0).all(), "each pendulum both sticks and slips"
+    assert (stuck[:, 0] != stuck[:, 1]).any(), "one sticks while the other slips"
+    assert a.extras["lemke_calls"] > 1 and a.extras["previous_mode_held"] > 100
