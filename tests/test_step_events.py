@@ -244,6 +244,18 @@ def test_stepper_on_the_drill_with_new_parameters_between_steps():
         ns.Stepper(drill.system, drill.x0, h=0.0)
 
 
+@pytest.mark.parametrize("newton", ["full", "once"])
+def test_a_stepper_takes_the_newton_variants_of_simulate(newton):
+    """The Stepper's provider answers every question the step asks (``newton="once"`` asked one it lacked)."""
+    drill = ns.get_problem("drill")
+    stepper = ns.Stepper(drill.system, drill.x0, h=1e-2, newton=newton)
+    stepper.advance_to(1.5)
+    ref = ns.simulate(drill, t_span=(0.0, 1.5), h=1e-2, compiled=False, newton=newton)
+    assert ref.success
+    np.testing.assert_allclose(stepper.x, ref.x[-1], rtol=0, atol=1e-12)
+    assert stepper.newton_iterations == ref.newton_iterations[-1]
+
+
 def test_a_stepper_refuses_what_would_never_end_or_never_advance():
     """advance_to(inf) returned at once, and a step below t's resolution looped forever (found by fuzzing)."""
     system = ns.LinearSystem(A=[[-1.0]], B=[[-1.0]], C=[[1.0]], law=ns.Sign())

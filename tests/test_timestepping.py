@@ -406,3 +406,29 @@ def test_the_record_is_one_block_with_disjoint_aligned_fields():
     assert len({id(owner(a)) for a in (r.t, r.x, r.lam, r.y, r.mode, r.residual, r.ambiguous)}) == 1
     assert r.t[-1] == 0.5 and r.t.size == r.x.shape[0] == 501
     assert np.array_equal(r.t, np.arange(501) * 1e-3 + 0.0) and np.all(np.isfinite(r.x))
+
+
+def test_full_newton_stops_where_the_step_equations_hold_and_stays_accurate():
+    """Newton accepts an iterate at which the step's defect is within DEFECT_FRACTION · newton_tol (1 + ‖x‖).
+
+    The drill's first 10 s then take ≈ 1.3 linearisations a step instead of ≈ 1.9, its trajectory within
+    1e-9 of one computed with a 10⁴ times smaller tolerance (which confirms every step by the step test);
+    a bound of newton_tol itself (DEFECT_FRACTION = 1) fails this (checked). A step that switches mode is
+    still confirmed: a state arriving on the sliding surface lands exactly on it.
+    """
+    p = ns.get_problem("drill", t_span=(0.0, 10.0))
+    a = ns.simulate(p, h=1e-3)
+    tight = ns.simulate(p, h=1e-3, newton_tol=1e-14)
+    b = ns.simulate(p, h=1e-3, compiled=False)
+    assert a.newton_iterations[1:].mean() < 1.45 < 1.8 < tight.newton_iterations[1:].mean()  # 1.31 and 1.89
+    np.testing.assert_allclose(a.x, tight.x, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-14)
+    np.testing.assert_array_equal(a.newton_iterations, b.newton_iterations)
+
+    sliding = ns.NonlinearSystem(f=lambda t, x: np.array([0.5 * np.sin(t)]), G=[[-1.0]], g=lambda t, x: x,
+                                 law=ns.Sign())  # reaches x = 0 near t = 1.44 and slides there
+    r = ns.simulate(sliding, [1.0], (0.0, 3.0), h=0.01)
+    arrival = int(np.argmax(r.mode[:, 0] == MODE_INTERIOR))
+    assert 0 < arrival and r.newton_iterations[arrival] == 2, "the switching step is confirmed"
+    assert np.all(r.x[arrival:, 0] == 0.0), "on the surface exactly from the arrival on"
+    assert np.all(r.newton_iterations[arrival + 1:] == 1)

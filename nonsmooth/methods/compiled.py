@@ -106,7 +106,7 @@ LINEARISATION = 13
 # Slots: bound per model by :func:`specialise` (placeholders here, never called as such).
 USER_F = USER_JAC_F = USER_G = USER_JAC_G = USER_GMAT = None
 F = JAC_F = GOUT = JAC_G = GMAT = GLAM = JAC_GLAM = FD_TARGET = LINEARISE = BEGIN = OUTPUT = None
-EVENTS = EVENT_HEAD = EVENT_TAIL = CHECK_EVENTS = ONCE_HOLDS = STEP_LOOP = MAKE_WORK = None
+EVENTS = EVENT_HEAD = EVENT_TAIL = CHECK_EVENTS = ONCE_HOLDS = DEFECT_HOLDS = STEP_LOOP = MAKE_WORK = None
 #: :func:`~nonsmooth.methods.kernels.box_work`: the compiled one in compiled code, its Python function in Python.
 BOX_WORK = kernels.box_work
 HAS_ARGS = LINEAR = CONSTANT_G = False
@@ -289,6 +289,18 @@ def steps(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev, work):
             if LINEAR or max_newton == 1 or dx <= newton_tol * (1.0 + xmax):
                 converged = True
                 break
+            if not LINEAR:  # a compile-time constant: full Newton also stops where the step equations hold,
+                kept = True  # in a step that keeps the previous step's mode (a switch is confirmed by the step test)
+                for i in range(m):
+                    kept = kept and mode_i[i] == mode[i]
+                if kept:
+                    holds = DEFECT_HOLDS(tk1, hk, x, xi, lam_i, p, data, theta,
+                                         kernels.DEFECT_FRACTION * newton_tol * (1.0 + xmax), work)
+                    if holds < 0:
+                        return MODEL_SHAPE, k
+                    if holds > 0:
+                        converged = True
+                        break
         if not converged:
             return NEWTON, k
         if not LINEAR and CHECK_ONCE:  # CHECK_ONCE: a compile-time constant (specialise's check_once)
@@ -423,6 +435,11 @@ def lti_linearise(tk, tk1, hk, last, r, x, xi, lam_i, p, data, ta, te, theta, wo
 
 
 def lti_once_holds(tk1, hk, x, xi, lam, p, data, theta, newton_tol, work):
+    """An LTI step is exact in one linear solve (never called: the loop tests ``LINEAR`` first)."""
+    return 1
+
+
+def lti_defect_holds(tk1, hk, x, xi, lam, p, data, theta, bound, work):
     """An LTI step is exact in one linear solve (never called: the loop tests ``LINEAR`` first)."""
     return 1
 
@@ -635,6 +652,30 @@ def newton_once_holds(tk1, hk, x, xi, lam, p, data, theta, newton_tol, work):
         return -1
     return 1 if kernels.once_step_holds(x, xi, work.fx, Gx, lam, work.explicit, hk, theta,
                                         newton_tol * (1.0 + xmax)) else 0
+
+
+def newton_defect_holds(tk1, hk, x, xi, lam, p, data, theta, bound, work):
+    """Whether the iterate ``x^{i+1}`` (``xi``) already solves the step: 1, 0, or −1 (a model function's shape).
+
+    Both the defect of the step equations (:func:`~nonsmooth.methods.kernels.step_defect`) and the gap
+    between ``g(x^{i+1}) + D λ`` and the linearised output the step solved
+    (:func:`~nonsmooth.methods.kernels.output_gap`) must be ``≤ bound``. ``f``, ``G`` and ``g`` are evaluated
+    at ``x^{i+1}`` into ``fx``, ``Gx`` and ``y`` (the next linearisation or the output fill them again).
+    """
+    Gx = data.G if CONSTANT_G else work.Gx
+    if not (fill(F(tk1, xi, lam, p, data), work.fx) and (CONSTANT_G or fill(GMAT(tk1, xi, lam, p, data), Gx))):
+        return -1
+    defect, _ = kernels.step_defect(x, xi, work.fx, Gx, lam, work.explicit, hk, theta)
+    if not defect <= bound:
+        return 0
+    y = work.y
+    if not fill(GOUT(tk1, xi, lam, p, data), y):
+        return -1
+    m = y.shape[0]
+    for i in range(m):
+        for j in range(m):
+            y[i] += data.D[i, j] * lam[j]
+    return 1 if kernels.output_gap(y, work.M, work.qs, lam, data.sign) <= bound else 0
 
 
 def newton_output(tk1, r, x, lam, p, data, te, work):
@@ -907,7 +948,7 @@ _SPECIALISED: dict = {}
 _BY_OBJECT: dict = {}
 BY_OBJECT_KEPT = 256
 #: Providers inlined into the loop (numba IR inlining lets it drop the per-call reference counting).
-_INLINE = ("BEGIN", "LINEARISE", "OUTPUT")
+_INLINE = ("BEGIN", "LINEARISE", "OUTPUT", "DEFECT_HOLDS")
 #: Seconds spent specialising (compiling, or loading from numba's cache) in this process.
 compile_time = 0.0
 
@@ -1022,14 +1063,14 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
         plan = []
     elif kind == "lti":
         plan = [("BEGIN", lti_begin), ("LINEARISE", lti_linearise), ("OUTPUT", lti_output),
-                ("ONCE_HOLDS", lti_once_holds)]
+                ("ONCE_HOLDS", lti_once_holds), ("DEFECT_HOLDS", lti_defect_holds)]
     else:
         plan = [("F", f_user), ("GOUT", g_user), ("GMAT", gmat_constant if constant_G else gmat_user),
                 ("JAC_F", jac_f_user if "USER_JAC_F" in fns else ("F", fd_jacobian)),
                 ("JAC_G", jac_g_user if "USER_JAC_G" in fns else ("GOUT", fd_jacobian)),
                 ("GLAM", glam), ("JAC_GLAM", ("GLAM", fd_jacobian)),
                 ("BEGIN", newton_begin), ("LINEARISE", newton_linearise), ("OUTPUT", newton_output),
-                ("ONCE_HOLDS", newton_once_holds)]
+                ("ONCE_HOLDS", newton_once_holds), ("DEFECT_HOLDS", newton_defect_holds)]
     for slot, what in plan:
         if isinstance(what, tuple):  # a finite-difference Jacobian of the slot named first
             target, pyfunc = what

@@ -393,26 +393,66 @@ def solve_box(Ms, qs, lb, ub, lam, mode, first, counters, work, constant):
     return True, False, pivots
 
 
+#: An iterate of full Newton is also accepted when the step's equations hold at it to this fraction of the
+#: Newton tolerance (:func:`step_defect`, :func:`output_gap`): ``DEFECT_FRACTION · newton_tol (1 + ‖x⁺‖∞)``.
+#: Its error is then ``≈ ‖J⁻¹‖`` times that, where the step test ``‖Δx‖∞ ≤ newton_tol (1 + ‖x‖∞)`` needs one
+#: more linearisation to see it. The drill (h = 1e-3, T = 30; a replica in numpy): 1.72 → 1.10
+#: linearisations a step, the trajectory moved by 3.2e-10 (1e-1 of the tolerance: 1.04 and 2.7e-9; 1e-4:
+#: 1.21 and 1.8e-12).
+DEFECT_FRACTION = 1e-2
+
+
+@_inline
+def step_defect(x, x_new, fx, Gx, lam, explicit, hk, theta):
+    """``(‖d‖∞, ‖x⁺ − x‖∞)``: the defect of the step equations at ``x⁺`` and the step's size.
+
+    ``d = x⁺ − x − h(θ f(t⁺, x⁺) + (1−θ) f(t, x)) − h G(t⁺, x⁺) λ``, with ``fx = f(t⁺, x⁺)``,
+    ``Gx = G(t⁺, x⁺)`` and ``explicit = (1−θ) f(t, x)`` (or zeros); NaN anywhere gives a NaN defect.
+    """
+    defect = 0.0
+    step = 0.0
+    finite = True
+    for i in range(x.shape[0]):
+        acc = x_new[i] - x[i] - hk * (theta * fx[i] + explicit[i])
+        for j in range(lam.shape[0]):
+            acc -= hk * Gx[i, j] * lam[j]
+        finite = finite and acc == acc
+        defect = max(defect, abs(acc))
+        step = max(step, abs(x_new[i] - x[i]))
+    return (defect if finite else np.nan), step
+
+
+@_inline
+def output_gap(y_new, M, q, lam, sign):
+    """``max_i |y_i(x⁺) − s_i (M λ + q)_i|``: the output at ``x⁺`` against the linearised one the step solved.
+
+    ``y_new = g(t⁺, x⁺) + D λ``; ``M``, ``q`` the step problem (``s`` its signs; ones for an unsigned one), so
+    the gap is the error of ``g``'s linearisation at the new iterate. NaN anywhere gives NaN.
+    """
+    gap = 0.0
+    finite = True
+    for i in range(q.shape[0]):
+        acc = q[i]
+        for j in range(lam.shape[0]):
+            acc += M[i, j] * lam[j]
+        d = abs(y_new[i] - sign[i] * acc)
+        finite = finite and d == d
+        gap = max(gap, d)
+    return gap if finite else np.nan
+
+
 @_njit
 def once_step_holds(x, x_new, fx, Gx, lam, explicit, hk, theta, floor):
     """Whether a ``newton="once"`` step satisfies its own step equations to half the step.
 
-    The defect ``d = x⁺ − x − h(θ f(t⁺, x⁺) + (1−θ) f(t, x)) − h G(t⁺, x⁺) λ`` of the single
-    linearisation is ``O(h ‖∂²f‖ ‖Δx‖²)`` where the linearisation is good; ``‖d‖∞ > ½ ‖x⁺ − x‖∞ + floor``
-    means it is not (a blow-up, a step far too large for the curvature), and the step is refused.
-    ``explicit`` is ``(1−θ) f(t, x)`` (or zeros).
+    The defect (:func:`step_defect`) of the single linearisation is ``O(h ‖∂²f‖ ‖Δx‖²)`` where the
+    linearisation is good; ``‖d‖∞ > ½ ‖x⁺ − x‖∞ + floor`` means it is not (a blow-up, a step far too large
+    for the curvature), and the step is refused. ``explicit`` is ``(1−θ) f(t, x)`` (or zeros).
     """
     n = x.shape[0]
     if fx.shape[0] != n or Gx.shape[0] != n or Gx.shape[1] != lam.shape[0]:
         return False
-    defect = 0.0
-    step = 0.0
-    for i in range(n):
-        acc = x_new[i] - x[i] - hk * (theta * fx[i] + explicit[i])
-        for j in range(lam.shape[0]):
-            acc -= hk * Gx[i, j] * lam[j]
-        defect = max(defect, abs(acc))
-        step = max(step, abs(x_new[i] - x[i]))
+    defect, step = step_defect(x, x_new, fx, Gx, lam, explicit, hk, theta)
     return defect <= 0.5 * step + floor
 
 

@@ -81,6 +81,12 @@ class _RecordingProvider:
             self.last = (np.array(out[1], dtype=float), np.array(out[2], dtype=float))
         return out
 
+    def once_holds(self, *args):
+        return self.provider.once_holds(*args)
+
+    def defect_holds(self, *args):
+        return self.provider.defect_holds(*args)
+
     def output(self, t, x, lam, inputs):
         return self.provider.output(t, x, lam, inputs)
 

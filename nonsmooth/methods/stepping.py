@@ -160,6 +160,10 @@ class LTIProvider:
         e = self.system.e if e_k1 is None else e_k1
         return OK, x_free, st.Bh, st.W, self.system.C @ x_free + e, ("last" if st is self.last else "main")
 
+    def defect_holds(self, tk1, hk, x, x_new, lam, explicit, W, q, bound) -> bool:
+        """An LTI step is exact in one solve (the loop stops before asking)."""
+        return True
+
     def output(self, t, x, lam, inputs):
         e = self.system.e if inputs[2] is None else inputs[2]
         return self.system.C @ x + e + self.system.D @ lam
@@ -212,6 +216,17 @@ class NewtonProvider:
         floor = newton_tol * (1.0 + float(np.max(np.abs(x_new))))
         return bool(kernels.once_step_holds(x, x_new, self.system.f_at(tk1, x_new), self.system.G_at(tk1, x_new),
                                             lam, np.ascontiguousarray(explicit), hk, self.theta, floor))
+
+    def defect_holds(self, tk1, hk, x, x_new, lam, explicit, W, q, bound) -> bool:
+        """Whether ``x_new`` solves the step already (compiled.newton_defect_holds): defect, output gap ≤ ``bound``."""
+        n = x.size
+        explicit = np.ascontiguousarray(np.broadcast_to(np.asarray(explicit, dtype=float), (n,)))
+        fx, Gx = self.system.f_at(tk1, x_new), self.system.G_at(tk1, x_new)
+        defect, _ = kernels.step_defect(x, x_new, fx, Gx, lam, explicit, hk, self.theta)
+        if not defect <= bound:
+            return False
+        y = self.system.g_at(tk1, x_new) + self.D @ lam
+        return bool(kernels.output_gap(y, W, q, lam, np.ones(q.shape[0])) <= bound)
 
     def output(self, t, x, lam, inputs):
         return self.system.g_at(t, x) + self.D @ lam
@@ -280,6 +295,10 @@ def _step(provider, solver, grid, k, k0, rows, bounds_rows, input_rows, newton_t
         xi = x_new
         if provider.linear or max_newton == 1 or dx <= newton_tol * (1.0 + xmax):
             converged = True
+            break
+        bound = kernels.DEFECT_FRACTION * newton_tol * (1.0 + xmax)  # full Newton: the step equations may hold
+        if np.array_equal(mode_i, mode) and provider.defect_holds(tk1, hk, x, xi, lam_i, explicit, W, q, bound):
+            converged = True  # already (in a step that keeps the previous mode: compiled.steps)
             break
     if not converged:
         return NEWTON, f"last |dx| = {dx:.3e}"

@@ -22,7 +22,10 @@ so the backend is prepared once and only ``q`` changes; time-dependent inputs
 residual ``r = x^i − x_k − h[θ f(t_{k+1}, x^i) + (1−θ) f(t_k, x_k)]`` and
 ``J = I − hθ ∂f/∂x − h ∂(Gλ^i)/∂x`` give ``x = x^i − J⁻¹ r + h J⁻¹ G λ``;
 linearizing ``g`` turns the step into the same kind of one-step problem, solved,
-then iterated to ``‖Δx‖∞ ≤ newton_tol (1 + ‖x‖∞)`` with an unchanged mode.
+then iterated to ``‖Δx‖∞ ≤ newton_tol (1 + ‖x‖∞)``, or — in a step that keeps the previous
+step's mode — until the step equations and ``g``'s linearization hold at the new iterate to
+``DEFECT_FRACTION · newton_tol (1 + ‖x‖∞)`` (:data:`~nonsmooth.methods.kernels.DEFECT_FRACTION`;
+one linearization fewer where they do).
 ``newton="once"`` does a single linearization per step (semi-implicit).
 
 The grid is ``t_k = t0 + k h``; the last step is shortened to land on ``t1``.
@@ -747,7 +750,8 @@ def simulate_timestepping(
     newton : {"full", "once"}
         Nonlinear systems: Newton to convergence, or one linearization per step.
     newton_tol, max_newton
-        Newton tolerance on ``‖Δx‖∞ / (1 + ‖x‖∞)`` and its iteration cap.
+        Newton tolerance on ``‖Δx‖∞ / (1 + ‖x‖∞)`` (in a step that keeps its mode, an iterate at which the
+        step equations already hold to ``DEFECT_FRACTION = 1e-2`` of it is accepted too) and its iteration cap.
     max_steps : int, optional
         Stop after this many steps if ``t1`` is not reached: status ``max_steps``, ``success`` false, the
         partial result (returned, not raised, whatever ``throw``).
