@@ -277,6 +277,10 @@ def test_a_compiled_model_that_changes_shape_mid_run_is_stopped_not_read_past():
     assert r.extras["loop"] == "compiled"
     assert r.status == "model_error" and "another shape than at the start" in r.message
     assert r.t[-1] == pytest.approx(0.5) and np.all(np.isfinite(r.x))
+    # the numpy loop: the Newton stop's test of the step equations does not read the short f either
+    b = ns.simulate(system, [1.0, 0.0], (0.0, 1.0), h=0.01, throw=False, compiled=False)
+    assert b.status == "model_error" and "f returned shape (1,)" in b.message, b.message
+    assert b.t[-1] == pytest.approx(0.5) and np.all(np.isfinite(b.x))
 
 
 def test_compiled_m2_refuses_step_matrices_with_isolated_multiple_solutions():

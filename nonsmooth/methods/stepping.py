@@ -221,12 +221,17 @@ class NewtonProvider:
         """Whether ``x_new`` solves the step already (compiled.newton_defect_holds): defect, output gap ≤ ``bound``."""
         n = x.size
         explicit = np.ascontiguousarray(np.broadcast_to(np.asarray(explicit, dtype=float), (n,)))
+        m = q.shape[0]
         fx, Gx = self.system.f_at(tk1, x_new), self.system.G_at(tk1, x_new)
+        if fx.shape != (n,) or Gx.shape != (n, m):  # not judged here: the next linearisation names the fault
+            return False
         defect, _ = kernels.step_defect(x, x_new, fx, Gx, lam, explicit, hk, self.theta)
         if not defect <= bound:
             return False
-        y = self.system.g_at(tk1, x_new) + self.D @ lam
-        return bool(kernels.output_gap(y, W, q, lam, np.ones(q.shape[0])) <= bound)
+        gv = self.system.g_at(tk1, x_new)
+        if gv.shape != (m,):
+            return False
+        return bool(kernels.output_gap(gv + self.D @ lam, W, q, lam, np.ones(m)) <= bound)
 
     def output(self, t, x, lam, inputs):
         return self.system.g_at(t, x) + self.D @ lam
