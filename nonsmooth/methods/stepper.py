@@ -65,30 +65,27 @@ class _Recording:
 
 
 class _RecordingProvider:
-    """A provider whose last ``(x_free, H)`` is kept (the step problem's map to the state)."""
+    """A provider whose last ``(x_free, H)`` is kept (the step problem's map to the state).
+
+    Everything else the step asks (``begin``, ``output``, ``once_holds``, ``defect_holds``, ``linear``) is
+    the wrapped provider's: forwarded, so a question added to the step reaches it (``newton="once"`` on a
+    Stepper once failed on a method this wrapper did not repeat).
+    """
 
     def __init__(self, provider):
         self.provider = provider
-        self.linear = provider.linear
         self.last = None
 
-    def begin(self, tk, hk, x):
-        return self.provider.begin(tk, hk, x)
+    def __getattr__(self, name):  # only for names not set here
+        if name == "provider":  # not set yet (a copy being built): no recursion
+            raise AttributeError(name)
+        return getattr(self.provider, name)
 
     def linearise(self, *args):
         out = self.provider.linearise(*args)
         if out[0] == OK:
             self.last = (np.array(out[1], dtype=float), np.array(out[2], dtype=float))
         return out
-
-    def once_holds(self, *args):
-        return self.provider.once_holds(*args)
-
-    def defect_holds(self, *args):
-        return self.provider.defect_holds(*args)
-
-    def output(self, t, x, lam, inputs):
-        return self.provider.output(t, x, lam, inputs)
 
 
 class Stepper:

@@ -160,10 +160,6 @@ class LTIProvider:
         e = self.system.e if e_k1 is None else e_k1
         return OK, x_free, st.Bh, st.W, self.system.C @ x_free + e, ("last" if st is self.last else "main")
 
-    def defect_holds(self, tk1, hk, x, x_new, lam, explicit, W, q, bound) -> bool:
-        """An LTI step is exact in one solve (the loop stops before asking)."""
-        return True
-
     def output(self, t, x, lam, inputs):
         e = self.system.e if inputs[2] is None else inputs[2]
         return self.system.C @ x + e + self.system.D @ lam
@@ -209,20 +205,21 @@ class NewtonProvider:
         x_free, H = xi - sol[:, 0], sol[:, 1:]
         return OK, x_free, H, gx @ H + self.D, gv + gx @ (x_free - xi), None
 
+    def _at_new(self, tk1, x, x_new, explicit):
+        """``(f(t⁺, x⁺), G(t⁺, x⁺), explicit as an (n,) array)``: what the step equations need at ``x⁺``."""
+        explicit = np.ascontiguousarray(np.broadcast_to(np.asarray(explicit, dtype=float), (x.size,)))
+        return self.system.f_at(tk1, x_new), self.system.G_at(tk1, x_new), explicit
+
     def once_holds(self, tk1, hk, x, x_new, lam, explicit, newton_tol) -> bool:
         """:func:`~nonsmooth.methods.kernels.once_step_holds` at the step's end (``newton="once"``)."""
-        n = x.size
-        explicit = np.broadcast_to(np.asarray(explicit, dtype=float), (n,))
+        fx, Gx, explicit = self._at_new(tk1, x, x_new, explicit)
         floor = newton_tol * (1.0 + float(np.max(np.abs(x_new))))
-        return bool(kernels.once_step_holds(x, x_new, self.system.f_at(tk1, x_new), self.system.G_at(tk1, x_new),
-                                            lam, np.ascontiguousarray(explicit), hk, self.theta, floor))
+        return bool(kernels.once_step_holds(x, x_new, fx, Gx, lam, explicit, hk, self.theta, floor))
 
     def defect_holds(self, tk1, hk, x, x_new, lam, explicit, W, q, bound) -> bool:
         """Whether ``x_new`` solves the step already (compiled.newton_defect_holds): defect, output gap ≤ ``bound``."""
-        n = x.size
-        explicit = np.ascontiguousarray(np.broadcast_to(np.asarray(explicit, dtype=float), (n,)))
-        m = q.shape[0]
-        fx, Gx = self.system.f_at(tk1, x_new), self.system.G_at(tk1, x_new)
+        n, m = x.size, q.shape[0]
+        fx, Gx, explicit = self._at_new(tk1, x, x_new, explicit)
         if fx.shape != (n,) or Gx.shape != (n, m):  # not judged here: the next linearisation names the fault
             return False
         defect, _ = kernels.step_defect(x, x_new, fx, Gx, lam, explicit, hk, self.theta)
