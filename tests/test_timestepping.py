@@ -353,6 +353,8 @@ def test_grid_times_of_an_array_are_the_loops_times_bit_for_bit():
     assert t[grid.n_steps] == grid.t1 and t[grid.n_steps - 1] < grid.t1
     out = np.full(k.size, np.nan)
     assert grid.time(k, out=out) is out and out.tobytes() == t.tobytes()
+    kept = np.array([0, 3, grid.n_steps - 1, grid.n_steps, grid.n_steps, grid.n_steps + 2])  # the kept steps' form
+    assert grid.time(kept, ascending=True).tobytes() == np.array(ref)[kept].tobytes()
 
 
 def test_a_step_too_small_for_any_grid_is_a_clear_error():

@@ -116,14 +116,22 @@ class Grid:
                                f"{cls.MAX_STEPS:.3g}; choose a larger h")
         return cls(t0, t1, h, max(1, math.ceil(steps)))
 
-    def time(self, k, out: np.ndarray | None = None) -> np.ndarray | float:
-        """``step_time`` of step ``k`` (an index or an array of them; ``out``: where to write an array's)."""
+    def time(self, k, out: np.ndarray | None = None, ascending: bool = False) -> np.ndarray | float:
+        """``step_time`` of step ``k`` (an index or an array of them; ``out``: where to write an array's).
+
+        ``ascending``: the caller knows the array is sorted (the kept steps), so the steps at or past
+        ``n_steps`` are a tail found by bisection, not a mask over the whole array (a record of every
+        step: 0.55 → 0.22 ms for 300 000).
+        """
         k = np.asarray(k)
         if k.ndim == 0:
             return kernels.step_time.py_func(self.t0, self.h, self.t1, self.n_steps, int(k))
         t = np.multiply(k, self.h, out=out)  # step_time, elementwise: t0 + k h
         t += self.t0
-        t[k >= self.n_steps] = self.t1
+        if ascending:
+            t[np.searchsorted(k, self.n_steps):] = self.t1
+        else:
+            t[k >= self.n_steps] = self.t1
         return t
 
     @functools.cached_property
@@ -216,7 +224,7 @@ class Recorder:
 
     def times(self, grid: Grid) -> np.ndarray:
         """The kept steps' times (``Grid.time`` of their indices), written into the block."""
-        return grid.time(self.idx[:self.pos], out=self.t[:self.pos])
+        return grid.time(self.idx[:self.pos], out=self.t[:self.pos], ascending=True)
 
     def wants(self, k: int) -> bool:
         return self.pos < self.idx.size and self.idx[self.pos] == k
@@ -537,8 +545,8 @@ def lti_uniqueness(system, grid: Grid, theta: float, m: int, sign=None) -> tuple
 
     ``diag(s) W`` a P-matrix (main and last step): one solution, the compiled loop's answer is the answer.
     Not P but with a positive semidefinite symmetric part (monotone, e.g. the diode bridge): the solution
-    set is convex and the compiled loop keeps the mode policy's first candidates (the previous mode, then
-    one change) before Lemke — kept, and said in the result. Neither: a step may have several isolated
+    set is convex and the compiled loop keeps the previous mode's solution when it holds, else Lemke's
+    (:func:`~nonsmooth.methods.kernels.solve_box`) — kept, and said in the result. Neither: a step may have several isolated
     solutions, which only the numpy loop's enumeration orders by the mode policy; the reason is returned.
     ``sign``: the law's signs when the caller has them (else read from the law at ``t0``).
     """
