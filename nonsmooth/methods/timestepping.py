@@ -546,8 +546,9 @@ def lti_uniqueness(system, grid: Grid, theta: float, m: int, sign=None) -> tuple
     ``diag(s) W`` a P-matrix (main and last step): one solution, the compiled loop's answer is the answer.
     Not P but with a positive semidefinite symmetric part (monotone, e.g. the diode bridge): the solution
     set is convex and the compiled loop keeps the previous mode's solution when it holds, else Lemke's
-    (:func:`~nonsmooth.methods.kernels.solve_box`) — kept, and said in the result. Neither: a step may have several isolated
-    solutions, which only the numpy loop's enumeration orders by the mode policy; the reason is returned.
+    (:func:`~nonsmooth.methods.kernels.solve_box`) — kept, and said in the result. Neither: a step may
+    have several isolated solutions, which only the numpy loop's enumeration orders by the mode policy;
+    the reason is returned.
     ``sign``: the law's signs when the caller has them (else read from the law at ``t0``).
     """
     from ..onestep import is_p_matrix, is_psd
