@@ -434,3 +434,32 @@ def test_full_newton_stops_where_the_step_equations_hold_and_stays_accurate():
     assert 0 < arrival and r.newton_iterations[arrival] == 2, "the switching step is confirmed"
     assert np.all(r.x[arrival:, 0] == 0.0), "on the surface exactly from the arrival on"
     assert np.all(r.newton_iterations[arrival + 1:] == 1)
+
+
+def _diode_bridge():
+    """Siconos' DiodeBridge example (L = 10 mH, C = 1 µF, R = 1 kΩ): x = (v_L, i_L), four diodes, m = 4."""
+    L, Cap, R = 1e-2, 1e-6, 1e3
+    A = [[0.0, -1.0 / Cap], [1.0 / L, 0.0]]
+    B = [[0.0, 0.0, -1.0 / Cap, 1.0 / Cap], [0.0, 0.0, 0.0, 0.0]]
+    C = [[0.0, 0.0], [0.0, 0.0], [-1.0, 0.0], [1.0, 0.0]]
+    D = [[1.0 / R, 1.0 / R, -1.0, 0.0], [1.0 / R, 1.0 / R, 0.0, -1.0], [1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]]
+    return ns.LinearSystem(A, B, C, law=ns.Complementarity(), D=D)
+
+
+@pytest.mark.xfail(strict=True, reason="known bug: the step tolerances are absolute below |q| = 1 — ZERO_TOL (1 + |q|) "
+                                       "for modes, residual / (1 + |q|) for acceptance — so the same circuit in smaller "
+                                       "units is solved less accurately (numpy loop: wrong by 85 % at V0 = 1e-8 V with "
+                                       "every residual below tol; compiled: 4.6e-7). Remove this mark when fixed.")
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_homogeneous_circuit_gives_the_same_trajectory_in_any_units(compiled):
+    """The diode bridge is homogeneous (linear dynamics, complementarity): x0 scaled by s scales the trajectory by s.
+
+    At V0 = 10 V and at V0 = 1e-8 V the scaled states must agree to rounding; the modes must be the same.
+    """
+    system = _diode_bridge()
+    runs = {v0: ns.simulate(system, [v0, 0.0], (0.0, 5e-4), h=1e-6, theta=0.5, compiled=compiled)
+            for v0 in (10.0, 1e-8)}
+    big, small = runs[10.0], runs[1e-8]
+    scale = np.abs(big.x).max() / 10.0
+    assert np.abs(small.x / 1e-8 - big.x / 10.0).max() <= 1e-9 * scale
+    assert np.array_equal(small.mode[1:], big.mode[1:])
