@@ -446,10 +446,13 @@ def _diode_bridge():
     return ns.LinearSystem(A, B, C, law=ns.Complementarity(), D=D)
 
 
-@pytest.mark.xfail(strict=True, reason="known bug: the step tolerances are absolute below |q| = 1 — ZERO_TOL (1 + |q|) "
-                                       "for modes, residual / (1 + |q|) for acceptance — so the same circuit in smaller "
-                                       "units is solved less accurately (numpy loop: wrong by 85 % at V0 = 1e-8 V with "
-                                       "every residual below tol; compiled: 4.6e-7). Remove this mark when fixed.")
+_UNITS_BUG = ("known bug: the step tolerances are absolute below |q| = 1 — ZERO_TOL (1 + |q|) for modes, "
+              "residual / (1 + |q|) for acceptance — so the same circuit in smaller units is solved less accurately "
+              "(numpy loop: wrong by 85 % at V0 = 1e-8 V with every residual below tol; compiled: 4.6e-7). "
+              "Remove this mark when fixed.")
+
+
+@pytest.mark.xfail(strict=True, reason=_UNITS_BUG)
 @pytest.mark.parametrize("compiled", [True, False])
 def test_a_homogeneous_circuit_gives_the_same_trajectory_in_any_units(compiled):
     """The diode bridge is homogeneous (linear dynamics, complementarity): x0 scaled by s scales the trajectory by s.
