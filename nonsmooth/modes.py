@@ -31,5 +31,6 @@ The policy, the classification and the residual are implemented once, in
 
 from __future__ import annotations
 
-#: ``|w_i| ≤ ZERO_TOL (1 + ‖q‖∞)`` counts as ``w_i = 0`` (shared with the compiled loops).
+#: ``|w_i| ≤ ZERO_TOL (1 + ‖q‖∞)`` counts as ``w_i = 0`` (shared with the compiled loops; in a run,
+#: ``ZERO_TOL (scale + ‖q‖∞)`` with ``simulate(scale=)``: :func:`nonsmooth.methods.kernels.problem_size`).
 ZERO_TOL = 1e-11

@@ -44,8 +44,8 @@ from ._validate import as_matrix, as_vector, check_t_span, number_in, positive, 
 from .errors import ProblemError
 
 #: The options of :func:`~nonsmooth.simulate_batch` a sweep passes on.
-OPTIONS = ("h", "theta", "t_span", "summary_from", "t_eval", "tol", "newton", "newton_tol", "max_newton", "workers",
-           "settle_tol", "settle_from", "settle_every")
+OPTIONS = ("h", "theta", "t_span", "summary_from", "t_eval", "tol", "scale", "newton", "newton_tol", "max_newton",
+           "workers", "settle_tol", "settle_from", "settle_every")
 #: Problem parameters that are not grid axes (``x0`` is the sweep's own argument, ``t_span`` an option).
 NOT_AXES = ("x0", "t_span")
 #: Points per chunk when ``chunk_size`` is not given.
@@ -281,7 +281,7 @@ def _options(simulate_options, base) -> dict:
     out["summary_from"] = t0 + 0.9 * (t1 - t0) if summary_from is None else float(summary_from)
     if opts.get("t_eval") is not None:
         out["t_eval"] = as_vector(opts["t_eval"], "t_eval").tolist()
-    for key in ("tol", "newton_tol"):
+    for key in ("tol", "scale", "newton_tol"):
         if key in opts:
             out[key] = positive(opts[key], key)
     if "max_newton" in opts:
@@ -494,7 +494,7 @@ def sweep(problem: str, grid: Mapping[str, Any], *, x0=None, simulate_options: M
     simulate_options : dict, optional
         For :func:`~nonsmooth.simulate_batch`: ``h``, ``theta``, ``t_span`` (default: the problem's),
         ``summary_from`` (default: the last tenth of ``t_span``, where classifiers look), ``t_eval``,
-        ``tol``, ``newton``, ``newton_tol``, ``max_newton``, ``workers``.
+        ``tol``, ``scale``, ``newton``, ``newton_tol``, ``max_newton``, ``workers``.
     outcome : callable, "final_state" or "classify", optional
         A function of a chunk's :class:`~nonsmooth.methods.batch.BatchResult` returning one row per
         member (default :func:`final_state`, so ``outcomes.shape == grid shape + (n,)``);

@@ -42,6 +42,20 @@ def test_lti_members_equal_simulate(name):
     _members_match(batch, runs, atol=1e-12)
 
 
+def test_members_take_the_runs_scale():
+    """``scale`` reaches the batch kernels: the Watt members' with ``scale = 1e8`` are ``simulate(scale=1e8)``'s.
+
+    Those differ from the default's (5 modes of one run), so a kernel that dropped ``scale`` fails here.
+    """
+    p = ns.get_problem("watt", t_span=(0.0, 5.0))
+    x0 = p.x0 + 0.1 * np.random.default_rng(2).normal(size=(3, p.x0.size))
+    batch = ns.simulate_batch(p, x0=x0, scale=1e8)
+    runs = [ns.simulate(p, x0=row, scale=1e8) for row in x0]
+    _members_match(batch, runs, atol=1e-12)
+    default = ns.simulate(p, x0=x0[0])
+    assert not np.array_equal(default.mode, runs[0].mode)
+
+
 def test_problem_parameters_and_their_own_start():
     g1 = np.array([0.2, 0.5, 0.8, 1.2])  # 1.2 > a/2: the drill sticks
     batch = ns.simulate_batch("drill", params={"gamma1": g1, "M": [5.0, 4.0, 6.0, 5.0]}, t_span=(0.0, 8.0))

@@ -325,8 +325,9 @@ def test_the_cached_mode_operator_gives_the_modes_solution():
         q = 0.9 * q + 0.6 * rng.standard_normal(m)  # correlated: the previous mode often holds
         before = mode_c.copy()
         held = cnt_c[2]
-        sc = kernels.solve_box(M, q, lb, ub, lam_c, mode_c, k == 0, cnt_c, cached, True)
-        sp = kernels.solve_box(M, q, lb, ub, lam_p, mode_p, k == 0, cnt_p, per_call, False)
+        sc = kernels.solve_box(M, q, lb, ub, lam_c, mode_c, k == 0, cnt_c, cached, True, kernels.problem_size(q, 1.0))
+        sp = kernels.solve_box(M, q, lb, ub, lam_p, mode_p, k == 0, cnt_p, per_call, False,
+                               kernels.problem_size(q, 1.0))
         assert sc[0] and sp[0]
         np.testing.assert_allclose(lam_c, lam_p, atol=1e-12)
         assert (mode_c == mode_p).all()

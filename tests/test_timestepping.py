@@ -446,10 +446,18 @@ def _diode_bridge():
     return ns.LinearSystem(A, B, C, law=ns.Complementarity(), D=D)
 
 
-_UNITS_BUG = ("known bug: the step tolerances are absolute below |q| = 1 — ZERO_TOL (1 + |q|) for modes, "
-              "residual / (1 + |q|) for acceptance — so the same circuit in smaller units is solved less accurately "
-              "(numpy loop: wrong by 85 % at V0 = 1e-8 V with every residual below tol; compiled: 4.6e-7). "
-              "Remove this mark when fixed.")
+_UNITS_BUG = ("with the default scale = 1 the step tolerances are absolute below |q| = 1 — ZERO_TOL (1 + |q|) for "
+              "modes, residual / (1 + |q|) for acceptance — so the same circuit in smaller units is solved less "
+              "accurately (numpy loop: wrong by 85 % at V0 = 1e-8 V with every residual below tol; compiled: "
+              "4.6e-7) unless scale= is given (the test below). An automatic scale would make this pass: then "
+              "remove this mark.")
+
+
+def _scaled_runs(compiled, v0, **options):
+    system = _diode_bridge()
+    big = ns.simulate(system, [10.0, 0.0], (0.0, 5e-4), h=1e-6, theta=0.5, compiled=compiled)
+    small = ns.simulate(system, [v0, 0.0], (0.0, 5e-4), h=1e-6, theta=0.5, compiled=compiled, **options)
+    return big, small
 
 
 @pytest.mark.xfail(strict=True, reason=_UNITS_BUG)
@@ -459,10 +467,41 @@ def test_a_homogeneous_circuit_gives_the_same_trajectory_in_any_units(compiled):
 
     At V0 = 10 V and at V0 = 1e-8 V the scaled states must agree to rounding; the modes must be the same.
     """
-    system = _diode_bridge()
-    runs = {v0: ns.simulate(system, [v0, 0.0], (0.0, 5e-4), h=1e-6, theta=0.5, compiled=compiled)
-            for v0 in (10.0, 1e-8)}
-    big, small = runs[10.0], runs[1e-8]
-    scale = np.abs(big.x).max() / 10.0
-    assert np.abs(small.x / 1e-8 - big.x / 10.0).max() <= 1e-9 * scale
+    big, small = _scaled_runs(compiled, 1e-8)
+    assert np.abs(small.x / 1e-8 - big.x / 10.0).max() <= 1e-9 * np.abs(big.x).max() / 10.0
     assert np.array_equal(small.mode[1:], big.mode[1:])
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+@pytest.mark.parametrize("v0, scale", [(1e-8, 1e-9), (1e-8, 2.0**-30), (1e-3, 1e-4)])
+def test_scale_makes_the_step_tolerances_follow_the_units(compiled, v0, scale):
+    """``scale`` = the units' factor: the run in small units is the V0 = 10 V run scaled, modes and all.
+
+    Measured: 1.7e-15–3e-15 against 4.6e-7 (compiled) and 0.85 (numpy) without ``scale`` at V0 = 1e-8 V; the
+    residuals are those of the run in volts (they are relative to ``scale + ‖q‖∞``).
+    """
+    big, small = _scaled_runs(compiled, v0, scale=scale)
+    assert np.abs(small.x / v0 - big.x / 10.0).max() <= 1e-12 * np.abs(big.x).max() / 10.0
+    assert np.array_equal(small.mode[1:], big.mode[1:])
+    assert small.max_residual <= 10 * max(big.max_residual, 1e-16)
+    assert small.meta["options"]["scale"] == scale
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, float("nan"), float("inf"), "1", True])
+def test_a_bad_scale_is_named(bad):
+    with pytest.raises(ns.ProblemError, match="scale must be a positive"):
+        ns.simulate(_diode_bridge(), [1.0, 0.0], (0.0, 1e-5), h=1e-6, scale=bad)
+    with pytest.raises(ns.ProblemError, match="scale must be a positive"):
+        ns.simulate_batch(_diode_bridge(), [[1.0, 0.0]], (0.0, 1e-5), h=1e-6, scale=bad)
+    with pytest.raises(ns.ProblemError, match="scale must be a positive"):
+        ns.Stepper(_diode_bridge(), [1.0, 0.0], h=1e-6, scale=bad)
+
+
+def test_a_stepper_takes_the_scale():
+    """The Stepper's steps (the numpy loop's) in small units with ``scale`` are the big-unit steps scaled."""
+    big = ns.Stepper(_diode_bridge(), [10.0, 0.0], h=1e-6, theta=0.5)
+    small = ns.Stepper(_diode_bridge(), [1e-8, 0.0], h=1e-6, theta=0.5, scale=1e-9)
+    for _ in range(200):
+        big.step()
+        small.step()
+    assert np.abs(small.x / 1e-8 - big.x / 10.0).max() <= 1e-12 * np.abs(big.x).max() / 10.0

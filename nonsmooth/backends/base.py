@@ -348,11 +348,11 @@ class Prepared:
             elif given_z0 is not None:
                 prev_z = np.ascontiguousarray(given_z0, dtype=float).reshape(m)
                 prev_mode = np.empty(m, dtype=np.int8)
-                kernels.modes_of(M, q, prev_z, prev_mode)
+                kernels.modes_of(M, q, prev_z, prev_mode, 1.0)
                 first = False
             else:
                 prev_z, prev_mode, first = np.zeros(m), np.zeros(m, dtype=np.int8), True
-            pick = int(kernels.select(Z, Z.shape[0], M, q, prev_mode, prev_z, first))
+            pick = int(kernels.select(Z, Z.shape[0], M, q, prev_mode, prev_z, first, 1.0))
         note = "" if raw is None or raw.status is Status.SOLVED else f"{self.backend.name}: {raw.status.value} " \
                                                                       f"{raw.message}".strip()
         decided = RawSolution(
@@ -363,7 +363,7 @@ class Prepared:
             from ..methods import kernels
 
             mode = np.empty(problem.size, dtype=np.int8)
-            kernels.modes_of(M, q, result.z, mode)
+            kernels.modes_of(M, q, result.z, mode, 1.0)
             self._last_mode = mode
         return result
 

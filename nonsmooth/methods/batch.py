@@ -296,7 +296,7 @@ def _array_key(arrays) -> bytes:
 
 def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: float | None = None,
                    theta: float | None = None, t_eval=None, summary_from: float | None = None,
-                   workers: int | None = None, tol: float = DEFAULT_TOL, newton: str = "full",
+                   workers: int | None = None, tol: float = DEFAULT_TOL, scale: float = 1.0, newton: str = "full",
                    newton_tol: float = 1e-10, max_newton: int = 25, settle_tol: float | None = None,
                    settle_from: float | None = None, settle_every: int = 256) -> BatchResult:
     """Simulate ``N`` members of one system family with the compiled time-stepping, in parallel.
@@ -322,7 +322,7 @@ def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: f
         (default: the whole run).
     workers : int, optional
         Threads (default: every core numba sees).
-    tol, newton, newton_tol, max_newton
+    tol, scale, newton, newton_tol, max_newton
         As for :func:`~nonsmooth.methods.timestepping.simulate_timestepping`.
     settle_tol : float, optional
         Stop a member once it has settled: over a segment of ``settle_every`` steps starting at
@@ -350,7 +350,7 @@ def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: f
     theta = unit_interval(theta if theta is not None else settings.get("theta", 1.0), "theta")
     if newton not in NEWTON_MODES:
         raise ProblemError(f"newton must be one of {NEWTON_MODES}, got {newton!r}")
-    tol, newton_tol = positive(tol, "tol"), positive(newton_tol, "newton_tol")
+    tol, scale, newton_tol = positive(tol, "tol"), positive(scale, "scale"), positive(newton_tol, "newton_tol")
     max_newton = positive_int(max_newton, "max_newton")
     settle_every = positive_int(settle_every, "settle_every")
     workers = None if workers is None else positive_int(workers, "workers")
@@ -380,7 +380,7 @@ def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: f
     grid = Grid.build(t_span, h)
     idx, save_times = save_indices(grid, 1, t_eval) if t_eval is not None else (np.zeros(0, np.int64), None)
 
-    opts = step_options(first, theta, tol, newton, newton_tol, max_newton)
+    opts = step_options(first, theta, tol, newton, newton_tol, max_newton, scale)
     t_c = time.perf_counter()
     spec = specialised_for(first, m, n=n, max_newton=opts.max_newton)  # a nonlinear model's loop for its (n, m)
     compile_time = time.perf_counter() - t_c

@@ -60,7 +60,7 @@ import numpy as np
 
 from ..results import MODE_INTERIOR
 from . import kernels
-from .kernels import residual_from, solve_box, solve_scalar
+from .kernels import problem_size, residual_from, solve_box, solve_scalar
 from .lowlevel import borrowed, fill, stack_array
 
 # -- named state (numba types them as named tuples; defined here so cached code can refer to them) ------
@@ -68,7 +68,7 @@ from .lowlevel import borrowed, fill, stack_array
 #: ``t_k = t0 + k h`` for ``k < n_steps``, ``t_{n_steps} = t1``.
 StepGrid = namedtuple("StepGrid", "t0 h t1 n_steps")
 #: θ, the residual tolerance, the Newton tolerance and iteration cap (1 for LTI and ``newton="once"``).
-StepOptions = namedtuple("StepOptions", "theta tol newton_tol max_newton")
+StepOptions = namedtuple("StepOptions", "theta tol newton_tol max_newton scale")
 #: Law bounds per step row (``(R, m)``, ``R = 1`` when constant) and the LTI inputs ``a`` (at ``t_k``,
 #: ``(R + 1, n)``) and ``e`` (at ``t_{k+1}``, ``(R, m)``), empty when constant.
 Tables = namedtuple("Tables", "lb ub slb sub a e")
@@ -228,7 +228,7 @@ def steps(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev, work):
     xi, lam_i, mode_i, y, x_free, qs, box = work.xi, work.lam_i, work.mode_i, work.y, work.x_free, work.qs, work.box
     lbs, ubs, slbs, subs, ta, te = tab
     idx, out_x, out_lam, out_y, out_mode, out_res, out_iter, out_newton, out_amb = rec
-    theta, tol, newton_tol, max_newton = opts
+    theta, tol, newton_tol, max_newton, scale = opts
     t0, h, t1, n_steps = grid
     S = idx.shape[0]
     rows = lbs.shape[0]
@@ -261,14 +261,15 @@ def steps(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev, work):
             first = counters[COUNT_HAVE_MODE] == 0
             if SCALAR_STEP:  # m = 1, scalars in and out (kernels.solve_scalar): the common case at a few ns
                 solved, z, md, amb, res = solve_scalar(Ms[0, 0], qs[0], lbs[r, 0], ubs[r, 0], slbs[r, 0],
-                                                       subs[r, 0], lam_i[0], mode_i[0], first)
+                                                       subs[r, 0], lam_i[0], mode_i[0], first, scale)
                 lam_i[0] = z
                 mode_i[0] = md
                 iters = 0
             else:
+                size = problem_size(qs, scale)
                 solved, amb, iters = solve_box(Ms, qs, lbs[r], ubs[r], lam_i, mode_i, first, counters, box,
-                                               LINEAR and rows == 1 and k != n_steps - 1)
-                res = residual_from(box.w, qs, lam_i, lbs, ubs, slbs, subs, r) if solved else np.inf
+                                               LINEAR and rows == 1 and k != n_steps - 1, size)
+                res = residual_from(box.w, lam_i, lbs, ubs, slbs, subs, r, size) if solved else np.inf
             counters[COUNT_HAVE_MODE] = 1
             total += iters
             if not solved:
@@ -471,7 +472,7 @@ def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
     x, lam_arr, mode_arr, counters = carry
     lbs, ubs, slbs, subs, ta, te = tab
     idx, out_x, out_lam, out_y, out_mode, out_res, out_iter, out_newton, out_amb = rec
-    theta, tol, newton_tol, max_newton = opts
+    theta, tol, newton_tol, max_newton, scale = opts
     t0, h, t1, n_steps = grid
     n = N_FIXED if N_FIXED > 0 else x.shape[0]
     xf = np.empty(n)
@@ -522,7 +523,7 @@ def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
             code, step = NONFINITE_STATE, k
             break
         solved, z, md, amb, res = solve_scalar(Ms, qs, lb, ub, slb, sub, lam, mode,
-                                               counters[COUNT_HAVE_MODE] == 0)
+                                               counters[COUNT_HAVE_MODE] == 0, scale)
         if not solved:
             code, step = NO_SOLUTION, k
             break

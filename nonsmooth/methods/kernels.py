@@ -22,8 +22,9 @@ with per component the branches ``z = lb, w ≥ 0`` (mode ``LOWER``),
   :func:`holds_by_operator` verifies the branch conditions), and Lemke's method
   on the box VI when the guess fails.
 * :func:`residual_from` — the one residual of every loop: per component the
-  distance to its nearest branch (:func:`branch_distance`), scaled by ``1 + ‖q‖∞`` (for a monotone law it
-  vanishes exactly where :func:`nonsmooth.onestep.natural_residual` does), from ``w = Mz + q`` computed
+  distance to its nearest branch (:func:`branch_distance`), divided by ``scale + ‖q‖∞``
+  (:func:`problem_size`; for a monotone law it vanishes exactly where
+  :func:`nonsmooth.onestep.natural_residual` does), from ``w = Mz + q`` computed
   once per solve (:func:`affine`; the compiled loop's ``m > 1`` step reads the ``w`` that
   :func:`solve_box` left in its work arrays), as the modes are (:func:`modes_from`).
 * :func:`solve_dense` — the Newton step's linear solve: cofactors for ``n = 2, 3`` far from singular, else
@@ -64,12 +65,22 @@ def step_time(t0, h, t1, n_steps, k):
 
 
 @_inline
-def zero_tolerance(q):
-    """``ZERO_TOL (1 + ‖q‖∞)``: below it ``|w_i|`` counts as zero."""
+def problem_size(q, scale):
+    """``scale + ‖q‖∞``: the size of a step problem every tolerance of the step is relative to.
+
+    ``scale`` is the run's magnitude of ``y`` and ``λ`` in the model's units (``simulate(scale=)``, default 1),
+    so a model written in other units, its ``scale`` changed with them, takes the same decisions.
+    """
     qn = 0.0
     for i in range(q.shape[0]):
         qn = max(qn, abs(q[i]))
-    return ZERO_TOL * (1.0 + qn)
+    return scale + qn
+
+
+@_inline
+def zero_tolerance(q, scale):
+    """``ZERO_TOL (scale + ‖q‖∞)`` (:func:`problem_size`): below it ``|w_i|`` counts as zero."""
+    return ZERO_TOL * problem_size(q, scale)
 
 
 @_inline
@@ -109,43 +120,39 @@ def affine(M, q, z, w):
 
 
 @_inline
-def residual_from(w, q, z, lb, ub, slb, sub, r):
-    r"""``max_i branch_distance_i / (1 + ‖q‖∞)`` for ``w = Mz + q`` given, bounds of row ``r`` of the tables.
+def residual_from(w, z, lb, ub, slb, sub, r, size):
+    r"""``max_i branch_distance_i / size`` for ``w = Mz + q`` given, bounds of row ``r`` of the tables.
 
-    Zero exactly at solutions (for a monotone law where :func:`nonsmooth.onestep.natural_residual`
-    vanishes); NaN anywhere gives NaN (never a pass). The bounds are ``(R, m)`` tables.
+    ``size``: :func:`problem_size` (``scale + ‖q‖∞``), computed once per step by the caller. Zero exactly at
+    solutions (for a monotone law where :func:`nonsmooth.onestep.natural_residual` vanishes); NaN anywhere
+    gives NaN (never a pass). The bounds are ``(R, m)`` tables.
     """
-    m = q.shape[0]
-    qn = 0.0
-    for i in range(m):
-        qn = max(qn, abs(q[i]))
     res = 0.0
-    for i in range(m):
+    for i in range(w.shape[0]):
         d = branch_distance(w[i], z[i], lb[r, i], ub[r, i], slb[r, i], sub[r, i])
         if not d == d:
             return np.nan
         res = max(res, d)
-    return res / (1.0 + qn)
+    return res / size
 
 
 @_inline
-def modes_from(w, q, mode):
-    """Fill ``mode`` with the mode codes of ``w = Mz + q`` (zero to :func:`zero_tolerance`)."""
-    tol = zero_tolerance(q)
-    for i in range(q.shape[0]):
+def modes_from(w, mode, tol):
+    """Fill ``mode`` with the mode codes of ``w = Mz + q``, ``|w_i| ≤ tol`` zero (:func:`zero_tolerance`)."""
+    for i in range(w.shape[0]):
         mode[i] = classify(w[i], tol)
 
 
 @_inline
-def modes_of(M, q, z, mode):
+def modes_of(M, q, z, mode, scale):
     """:func:`modes_from` with ``w = Mz + q`` computed here (:func:`affine`)."""
     w = np.empty(q.shape[0])
     affine(M, q, z, w)
-    modes_from(w, q, mode)
+    modes_from(w, mode, zero_tolerance(q, scale))
 
 
 @_njit
-def select(Z, count, M, q, prev_mode, prev_z, first):
+def select(Z, count, M, q, prev_mode, prev_z, first, scale):
     """Index of the candidate row of ``Z[:count]`` the mode policy keeps.
 
     Fewest components changing mode from ``prev_mode`` (on the first step:
@@ -156,7 +163,7 @@ def select(Z, count, M, q, prev_mode, prev_z, first):
     mode = np.empty(m, dtype=np.int8)
     best, b0, b1, b2 = 0, m + 1, m + 1, np.inf
     for c in range(count):
-        modes_of(M, q, Z[c], mode)
+        modes_of(M, q, Z[c], mode, scale)
         changes, exterior, dz = 0, 0, 0.0
         for i in range(m):
             if not first and mode[i] != prev_mode[i]:
@@ -171,14 +178,14 @@ def select(Z, count, M, q, prev_mode, prev_z, first):
 
 
 @_njit
-def scalar_candidates(Ms, qs, lb, ub, slb, sub, prev_z, Z):
+def scalar_candidates(Ms, qs, lb, ub, slb, sub, prev_z, Z, scale):
     """The branch points of the scalar problem into ``Z[:, 0]``; returns their number (0–3).
 
     ``z = lb`` if ``M lb + q ≥ −tol``; ``z = −q/M`` if it lies in ``[lb_s, ub_s]``
     (any point of ``[lb_s, ub_s]`` when ``M = q = 0``: the one nearest ``prev_z``);
     ``z = ub`` if ``M ub + q ≤ tol``; duplicates within ``tol`` dropped.
     """
-    tol = ZERO_TOL * (1.0 + abs(qs))
+    tol = ZERO_TOL * (scale + abs(qs))
     count = 0
     if np.isfinite(lb) and Ms * lb + qs >= -tol:
         Z[count, 0] = lb
@@ -280,14 +287,13 @@ def mode_operator(M, lb, ub, guess, Z, z0, idx, A, R):
 
 
 @_inline
-def holds_by_operator(M, q, lb, ub, guess, Z, z0, z, w):
+def holds_by_operator(M, q, lb, ub, guess, Z, z0, z, w, tol):
     """Whether the mode's solution ``z = Z q + z0`` (:func:`mode_operator`) holds; ``z`` and ``w = Mz + q`` filled.
 
     It holds when every interior ``z_i ∈ [lb_i, ub_i]`` (to :func:`zero_tolerance`; then clipped into
     the box) and every bound component's ``w_i`` has its branch's sign.
     """
     m = q.shape[0]
-    tol = zero_tolerance(q)
     for i in range(m):
         acc = z0[i]
         for c in range(m):
@@ -305,7 +311,7 @@ def holds_by_operator(M, q, lb, ub, guess, Z, z0, z, w):
 
 
 @_inline
-def solve_scalar(M, q, lb, ub, slb, sub, prev_z, prev_mode, first):
+def solve_scalar(M, q, lb, ub, slb, sub, prev_z, prev_mode, first, scale):
     """The scalar step ``w = M z + q`` with scalars in and out: ``(solved, z, mode, ambiguous, residual)``.
 
     The monotone case (``M > 0``, no static interval) is the projection ``Π_[lb,ub](−q/M)``, inlined
@@ -316,20 +322,20 @@ def solve_scalar(M, q, lb, ub, slb, sub, prev_z, prev_mode, first):
         z = min(max(-q / M, lb), ub)
         amb = False
     else:
-        count, z = scalar_branches(M, q, lb, ub, slb, sub, prev_z, prev_mode, first)
+        count, z = scalar_branches(M, q, lb, ub, slb, sub, prev_z, prev_mode, first, scale)
         if count == 0:
             return False, prev_z, prev_mode, False, np.inf
         amb = count > 1
     w = M * z + q
-    return True, z, classify(w, ZERO_TOL * (1.0 + abs(q))), amb, branch_distance(w, z, lb, ub, slb, sub) / (
-        1.0 + abs(q))
+    return True, z, classify(w, ZERO_TOL * (scale + abs(q))), amb, branch_distance(w, z, lb, ub, slb, sub) / (
+        scale + abs(q))
 
 
 @_njit
-def scalar_branches(M, q, lb, ub, slb, sub, prev_z, prev_mode, first):
+def scalar_branches(M, q, lb, ub, slb, sub, prev_z, prev_mode, first, scale):
     """``(count, z)``: the scalar step's branch points (up to three) and the one the mode policy keeps."""
     Z = np.empty((3, 1))
-    count = scalar_candidates(M, q, lb, ub, slb, sub, prev_z, Z)
+    count = scalar_candidates(M, q, lb, ub, slb, sub, prev_z, Z, scale)
     if count <= 1:
         return count, Z[0, 0]
     # np.empty and a store, not np.full: np.full's implementation adds ~0.3 s to the first compile of every loop
@@ -341,12 +347,12 @@ def scalar_branches(M, q, lb, ub, slb, sub, prev_z, prev_mode, first):
     pm[0] = prev_mode
     pz = np.empty(1)
     pz[0] = prev_z
-    c = select(Z, count, Ms, qs, pm, pz, first)
+    c = select(Z, count, Ms, qs, pm, pz, first, scale)
     return count, Z[c, 0]
 
 
 @_inline
-def solve_box(Ms, qs, lb, ub, lam, mode, first, counters, work, constant):
+def solve_box(Ms, qs, lb, ub, lam, mode, first, counters, work, constant, size):
     """m > 1, monotone: the previous step's mode, else Lemke on the box VI.
 
     The previous mode's solution is its affine map of ``q`` (:func:`mode_operator`), verified by
@@ -361,21 +367,22 @@ def solve_box(Ms, qs, lb, ub, lam, mode, first, counters, work, constant):
     """
     m = qs.shape[0]
     idx, A, held, key, Z, z0, R, w = work
+    tol = ZERO_TOL * size  # size: problem_size(qs, scale), the caller's
     if not first:
         if constant and m <= 39:  # 3^39 < 2^63: the code is exact
             mcode = mode_code(mode)
             slot = mcode % MODE_SLOTS
             if key[slot] != mcode and key[slot] != -2 - mcode:  # -2 - code: the mode's M_II is singular
                 key[slot] = mcode if mode_operator(Ms, lb, ub, mode, Z[slot], z0[slot], idx, A, R) else -2 - mcode
-            ok = key[slot] == mcode and holds_by_operator(Ms, qs, lb, ub, mode, Z[slot], z0[slot], held, w)
+            ok = key[slot] == mcode and holds_by_operator(Ms, qs, lb, ub, mode, Z[slot], z0[slot], held, w, tol)
         else:  # this call's M: the operator in slot 0, marked as no mode's for a later constant call
             key[0] = -1
             ok = (mode_operator(Ms, lb, ub, mode, Z[0], z0[0], idx, A, R)
-                  and holds_by_operator(Ms, qs, lb, ub, mode, Z[0], z0[0], held, w))
+                  and holds_by_operator(Ms, qs, lb, ub, mode, Z[0], z0[0], held, w, tol))
         if ok:
             for j in range(m):
                 lam[j] = held[j]
-            modes_from(w, qs, mode)  # w = M λ + q: holds_by_operator computed it
+            modes_from(w, mode, tol)  # w = M λ + q: holds_by_operator computed it
             counters[2] += 1
             return True, False, 0
     counters[3] += 1
@@ -389,7 +396,7 @@ def solve_box(Ms, qs, lb, ub, lam, mode, first, counters, work, constant):
     for j in range(m):  # a loop, not lam[:] = z (whose shape check compiles numba's error formatting)
         lam[j] = z[j]
     affine(Ms, qs, lam, w)
-    modes_from(w, qs, mode)
+    modes_from(w, mode, tol)
     return True, False, pivots
 
 

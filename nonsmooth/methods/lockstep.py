@@ -173,7 +173,7 @@ def run_block(start, count, grid, opts, datas, tabs, X, LAM, MODE, COUNTERS, SUM
     uses them. A lane stops (:func:`leave`) where the per-member loop returns.
     """
     n, L, c = NSTATE, LANES, COL
-    tol = opts.tol
+    tol, scale = opts.tol, opts.scale
     t0, h, t1, n_steps = grid
     settle_tol, settle_from, settle_every = settle
     seg = settle_every if settle_tol > 0.0 else n_steps
@@ -247,11 +247,11 @@ def run_block(start, count, grid, opts, datas, tabs, X, LAM, MODE, COUNTERS, SUM
                 else:
                     if SHARED:
                         solved, z, md, amb, res = solve_scalar(M_s, qs, lb_s, ub_s, slb_s, sub_s, lane[b, c.LAM],
-                                                               flag[b, F_MODE], flag[b, F_HAVE_MODE] == 0)
+                                                               flag[b, F_MODE], flag[b, F_HAVE_MODE] == 0, scale)
                     else:
                         solved, z, md, amb, res = solve_scalar(lane[b, c.MS], qs, lane[b, c.LB], lane[b, c.UB],
                                                                lane[b, c.SLB], lane[b, c.SUB], lane[b, c.LAM],
-                                                               flag[b, F_MODE], flag[b, F_HAVE_MODE] == 0)
+                                                               flag[b, F_MODE], flag[b, F_HAVE_MODE] == 0, scale)
                     if not solved:
                         code = NO_SOLUTION
                     else:

@@ -99,7 +99,7 @@ class Stepper:
         Initial time.
     h : float
         Default step size (each :meth:`step` may take its own).
-    theta, backend, backend_options, tol, newton, newton_tol, max_newton
+    theta, backend, backend_options, tol, scale, newton, newton_tol, max_newton
         As for :func:`~nonsmooth.methods.timestepping.simulate_timestepping` (numpy loop).
 
     Attributes
@@ -112,8 +112,8 @@ class Stepper:
     """
 
     def __init__(self, system, x0, t0: float = 0.0, *, h: float, theta: float = 1.0, backend="auto",
-                 backend_options: dict | None = None, tol: float = DEFAULT_TOL, newton: str = "full",
-                 newton_tol: float = 1e-10, max_newton: int = 25):
+                 backend_options: dict | None = None, tol: float = DEFAULT_TOL, scale: float = 1.0,
+                 newton: str = "full", newton_tol: float = 1e-10, max_newton: int = 25):
         if not hasattr(system, "dimensions"):
             raise ProblemError(f"system must be a LinearSystem or NonlinearSystem, got {type(system).__name__}")
         self.x = as_vector(x0, "x0").copy()
@@ -129,12 +129,13 @@ class Stepper:
         if newton not in NEWTON_MODES:
             raise ProblemError(f"newton must be one of {NEWTON_MODES}, got {newton!r}")
         self.tol = positive(tol, "tol")
+        self.scale = positive(scale, "scale")
         self.newton_tol = positive(newton_tol, "newton_tol")
         self.max_newton = 1 if (system.is_linear or newton == "once") else positive_int(max_newton, "max_newton")
         self._system = system
         sign = np.ascontiguousarray(system.law_arrays(self.m, self.t).sign, dtype=float)
         self._solver = _Recording(stepping.StepSolver(get_backend(backend, **(backend_options or {})), self.tol,
-                                                      system.is_linear, sign))
+                                                      system.is_linear, sign, self.scale))
         self._providers: dict = {}
         self._counters = np.zeros(2, dtype=np.int64)
         self.lam = np.full(self.m, np.nan)

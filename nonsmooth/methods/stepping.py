@@ -49,10 +49,16 @@ class StepSolver:
     non-monotone laws (Stiction) are enumerated with
     :func:`~nonsmooth.backends.enumeration.enumerate_solutions` whatever backend
     was asked for (no other backend returns every solution); ``name`` then says ``"enum"``.
+
+    ``scale`` (the run's magnitude of ``y`` and ``λ``, ``simulate(scale=)``): the backend is handed the step
+    problem divided by it (``q``, the bounds; ``λ`` multiplied back), so its own tolerances, absolute below
+    ``‖q‖∞ = 1`` as the one-step API's are, apply to a problem of size one; the modes and the residual use
+    ``scale`` directly (:func:`~nonsmooth.methods.kernels.residual_from`).
     """
 
-    def __init__(self, backend, tol: float, constant_W: bool, sign: np.ndarray):
+    def __init__(self, backend, tol: float, constant_W: bool, sign: np.ndarray, scale: float = 1.0):
         self.backend = get_backend(backend) if isinstance(backend, str) else backend
+        self.scale = float(scale)
         self.tol = tol
         self.sign = sign
         self.constant_W = constant_W
@@ -77,31 +83,37 @@ class StepSolver:
         Returns ``(code, residual, iterations, ambiguous, message)``.
         """
         lb, ub, slb, sub = (b[r] for b in tables)
-        sign = self.sign
+        sign, scale = self.sign, self.scale
         M = sign[:, None] * W
         qs = sign * q
+        # the backend's problem, of size one: w/s = M (λ/s) + q/s, λ/s in [lb, ub]/s (no change for s = 1)
+        qn, lbn, ubn, slbn, subn = (qs, lb, ub, slb, sub) if scale == 1.0 else (
+            qs / scale, lb / scale, ub / scale, slb / scale, sub / scale)
         if np.array_equal(slb, lb) and np.array_equal(sub, ub):
             if self.constant_W:
-                res = self._prepared_for(key, M, lb, ub).solve(qs)
+                res = self._prepared_for(key, M, lbn, ubn).solve(qn)
             else:
-                res = self.backend.solve(BoxVI(M, qs, lb, ub), tol=self.tol)
+                res = self.backend.solve(BoxVI(M, qn, lbn, ubn), tol=self.tol)
                 self.name = res.backend
             if not res.success:
                 msg = f"{res.backend}: {res.status.value} {res.message}".strip()
                 return NO_SOLUTION, res.residual, res.iterations, False, msg
             solutions, iterations = res.solutions or (res.z,), res.iterations
         else:
-            solutions, iterations = enumerate_solutions(M, qs, lb, ub, slb, sub), 0
+            solutions, iterations = enumerate_solutions(M, qn, lbn, ubn, slbn, subn), 0
             self.name = "enum"
             if not solutions:
                 return NO_SOLUTION, np.inf, 0, False, "enum: no solution of the non-monotone step problem"
         Z = np.ascontiguousarray(np.array(solutions, dtype=float).reshape(len(solutions), -1))
-        c = kernels.select(Z, Z.shape[0], M, qs, mode, lam, first) if Z.shape[0] > 1 else 0
+        if scale != 1.0:
+            Z *= scale
+        c = kernels.select(Z, Z.shape[0], M, qs, mode, lam, first, scale) if Z.shape[0] > 1 else 0
         lam[:] = Z[c]
         w = np.empty(qs.shape[0])  # w = M λ + q once, for the modes and the residual (as the compiled loop)
         kernels.affine(M, qs, lam, w)
-        kernels.modes_from(w, qs, mode)
-        residual = kernels.residual_from(w, qs, lam, *tables, r)
+        size = kernels.problem_size(qs, scale)
+        kernels.modes_from(w, mode, kernels.ZERO_TOL * size)
+        residual = kernels.residual_from(w, lam, *tables, r, size)
         if not residual <= self.tol:  # verified here, whatever produced the solution
             msg = f"{self.name}: residual {residual:.3g} > tol {self.tol:g}"
             return RESIDUAL, residual, iterations, Z.shape[0] > 1, msg

@@ -596,10 +596,10 @@ def _lti_step_data(system, grid: Grid, theta: float, sign: np.ndarray, m: int) -
                         np.zeros(m) if callable(system.e) else np.ascontiguousarray(system.e), sign)
 
 
-def step_options(system, theta, tol, newton, newton_tol, max_newton) -> core.StepOptions:
-    """θ, tol and the Newton settings as the compiled loop takes them (one iteration for LTI and "once")."""
+def step_options(system, theta, tol, newton, newton_tol, max_newton, scale=1.0) -> core.StepOptions:
+    """θ, tol, the Newton settings and ``scale`` as the compiled loop takes them (one Newton step for LTI, "once")."""
     max_it = 1 if (system.is_linear or newton == "once") else max_newton
-    return core.StepOptions(float(theta), float(tol), float(newton_tol), int(max_it))
+    return core.StepOptions(float(theta), float(tol), float(newton_tol), int(max_it), float(scale))
 
 
 def _tail(tab: core.Tables, offset: int) -> core.Tables:
@@ -705,6 +705,7 @@ def simulate_timestepping(
     backend="auto",
     backend_options: dict | None = None,
     tol: float = DEFAULT_TOL,
+    scale: float = 1.0,
     compiled: bool | None = None,
     save_every: int = 1,
     t_eval=None,
@@ -736,6 +737,12 @@ def simulate_timestepping(
         Options of the backend (numpy loop).
     tol : float
         Acceptance threshold of every step's residual.
+    scale : float
+        The magnitude of the law's outputs ``y`` and multipliers ``λ`` in the model's units (default 1):
+        a component counts as ``w_i = 0`` below ``ZERO_TOL (scale + ‖q‖∞)`` and a step's residual is
+        its branch distance divided by ``scale + ‖q‖∞``. Like ``solve_ivp``'s ``atol`` it is a choice of
+        units: a model whose ``y`` and ``λ`` are far from 1 (nanoamperes in amperes) needs its own, or
+        its steps are judged against the absolute ``1`` (docs: *Units and scale*).
     compiled : bool, optional
         ``None`` (default): the compiled loop for LTI systems and for nonlinear
         systems whose functions are numba functions, when ``backend="auto"``.
@@ -793,6 +800,7 @@ def simulate_timestepping(
     if newton not in NEWTON_MODES:
         raise ProblemError(f"newton must be one of {NEWTON_MODES}, got {newton!r}")
     tol = positive(tol, "tol")
+    scale = positive(scale, "scale")
     newton_tol = positive(newton_tol, "newton_tol")
     max_newton = positive_int(max_newton, "max_newton")
     if max_steps is not None:
@@ -844,7 +852,7 @@ def simulate_timestepping(
     extras: dict = {"h": h, "theta": theta, "loop": "compiled" if use_compiled else "numpy"}
     failure = None
     if use_compiled:
-        opts = step_options(system, theta, tol, newton, newton_tol, max_newton)
+        opts = step_options(system, theta, tol, newton, newton_tol, max_newton, scale)
         code, step, compile_time, stats, carry = _run_compiled(system, x0, grid, opts, rec, m, step_events, k_end,
                                                                deadline, law0)
         x_end, lam_end, mode_end = carry.x, carry.lam, carry.mode
@@ -859,7 +867,7 @@ def simulate_timestepping(
         extras["loop_reason"] = reason
         tables = StepTables(system, m, grid, first=law0)
         solver = stepping.StepSolver(get_backend(backend, **(backend_options or {})), tol, system.is_linear,
-                                     tables.sign)
+                                     tables.sign, scale)
         provider = (stepping.LTIProvider(system, grid, theta) if system.is_linear
                     else stepping.NewtonProvider(system, m, theta))
         x_end, lam_end, mode_end = x0.astype(float).copy(), np.zeros(m), np.zeros(m, dtype=np.int8)
