@@ -67,7 +67,8 @@ from .lowlevel import borrowed, fill, stack_array
 
 #: ``t_k = t0 + k h`` for ``k < n_steps``, ``t_{n_steps} = t1``.
 StepGrid = namedtuple("StepGrid", "t0 h t1 n_steps")
-#: θ, the residual tolerance, the Newton tolerance and iteration cap (1 for LTI and ``newton="once"``).
+#: θ, the residual tolerance, the Newton tolerance and iteration cap (1 for LTI and ``newton="once"``), and the
+#: run's ``scale`` of ``y`` and ``λ`` (:func:`~nonsmooth.methods.kernels.problem_size`).
 StepOptions = namedtuple("StepOptions", "theta tol newton_tol max_newton scale")
 #: Law bounds per step row (``(R, m)``, ``R = 1`` when constant) and the LTI inputs ``a`` (at ``t_k``,
 #: ``(R + 1, n)``) and ``e`` (at ``t_{k+1}``, ``(R, m)``), empty when constant.

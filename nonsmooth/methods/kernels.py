@@ -290,8 +290,8 @@ def mode_operator(M, lb, ub, guess, Z, z0, idx, A, R):
 def holds_by_operator(M, q, lb, ub, guess, Z, z0, z, w, tol):
     """Whether the mode's solution ``z = Z q + z0`` (:func:`mode_operator`) holds; ``z`` and ``w = Mz + q`` filled.
 
-    It holds when every interior ``z_i ∈ [lb_i, ub_i]`` (to :func:`zero_tolerance`; then clipped into
-    the box) and every bound component's ``w_i`` has its branch's sign.
+    It holds when every interior ``z_i ∈ [lb_i, ub_i]`` (to ``tol``, :func:`zero_tolerance`'s; then clipped
+    into the box) and every bound component's ``w_i`` has its branch's sign.
     """
     m = q.shape[0]
     for i in range(m):
