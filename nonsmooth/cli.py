@@ -45,6 +45,9 @@ PROG = "nonsmooth"
 
 #: Default tolerances of the command line for the methods whose library API requires them.
 CLI_DEFAULTS = {"rtol": 1e-8, "atol": 1e-10, "eps": 1e-3}
+#: ``--scale``'s help (simulate and batch): simulate(scale=), the magnitude of y and λ the step's tolerances use.
+_SCALE_HELP = ("timestepping: the magnitude of the law's outputs y and multipliers λ in the model's units, which "
+               "the step's tolerances are relative to (default 1; set it for models whose y and λ are far from 1)")
 #: Default number of time steps over the problem's span when ``--h`` is not given and the
 #: problem recommends no step of its own (``Problem.settings``).
 DEFAULT_STEPS = 10_000
@@ -517,9 +520,9 @@ def _method_options(args, t_span, p=None) -> tuple[dict[str, Any], str]:
 
     An option that does not apply to the method is an error.
     """
-    given = {k: getattr(args, k) for k in ("h", "theta", "backend", "rtol", "atol", "eps", "save_every")
+    given = {k: getattr(args, k) for k in ("h", "theta", "backend", "rtol", "atol", "eps", "save_every", "scale")
              if getattr(args, k, None) is not None}
-    applies = {"timestepping": {"h", "theta", "backend", "save_every"}, "event": {"rtol", "atol"},
+    applies = {"timestepping": {"h", "theta", "backend", "save_every", "scale"}, "event": {"rtol", "atol"},
                "regularized": {"eps", "rtol", "atol"}}[args.method]
     wrong = sorted(set(given) - applies)
     if wrong:
@@ -531,8 +534,9 @@ def _method_options(args, t_span, p=None) -> tuple[dict[str, Any], str]:
     if args.method == "timestepping":
         opts, note = _step_defaults(args, p, t_span)
         opts["backend"] = given.get("backend", "auto")
-        if "save_every" in given:
-            opts["save_every"] = given["save_every"]
+        for k in ("save_every", "scale"):
+            if k in given:
+                opts[k] = given[k]
     else:
         for k in sorted(applies):
             opts[k] = given.get(k, CLI_DEFAULTS[k])
@@ -713,7 +717,8 @@ def cmd_batch(args) -> int:
           f"theta = {step['theta']:g}, t_span = {_format_value((t0, t1))}" + (f" ({note})" if note else ""))
     with Progress(f"batch of {p.name}"):
         res = simulate_batch(args.name, t_span=(t0, t1), params=params, h=step["h"], theta=step["theta"],
-                             summary_from=args.summary_from, workers=args.workers)
+                             summary_from=args.summary_from, workers=args.workers,
+                             **({} if args.scale is None else {"scale": args.scale}))
     print(res.summary())
     if args.out:
         print(f"wrote {res.save(args.out)}")
@@ -830,6 +835,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"regularization ε for --method regularized (default {CLI_DEFAULTS['eps']:g})")
     p.add_argument("--save-every", type=int, metavar="K",
                    help="timestepping: keep every K-th step (the last always), for long runs (default 1)")
+    p.add_argument("--scale", type=float, help=_SCALE_HELP)
     p.add_argument("--out", metavar="FILE", help="write the trajectory to FILE.npz or FILE.csv")
     p.add_argument("--plot", metavar="FILE", help="write an overview figure (FILE.png, .pdf, .svg; needs matplotlib)")
     force_arg(p)
@@ -895,6 +901,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--theta", type=float, help="θ of the θ-method (default: the problem's, else 1)")
     p.add_argument("--summary-from", type=float, help="summaries over t >= this time (default: the whole run)")
     p.add_argument("--workers", type=int, help="threads (default: every core)")
+    p.add_argument("--scale", type=float, help=_SCALE_HELP)
     p.add_argument("--out", metavar="FILE", help="write the members (.npz: every array; .csv: a row per member)")
     force_arg(p)
     p.set_defaults(func=cmd_batch)

@@ -339,6 +339,25 @@ def test_a_run_too_big_for_memory_is_refused_with_the_save_every_hint(capsys, tm
     assert code != 0 and "--save-every do(es) not apply to --method event" in err
 
 
+def test_scale_reaches_the_runs_from_the_command_line(capsys, tmp_path):
+    """``--scale`` is simulate(scale=) for timestepping and simulate_batch(scale=) for batch; elsewhere refused."""
+    path = tmp_path / "watt.npz"
+    code, out, err = run(capsys, "simulate", "watt", "--h", "1e-3", "--scale", "0.5", "--out", str(path))
+    assert code == 0, err
+    assert "scale = 0.5" in out and ns.load(path).meta["options"]["scale"] == 0.5
+    code, out, err = run(capsys, "simulate", "watt", "--method", "event", "--scale", "0.5")
+    assert code != 0 and "--scale do(es) not apply to --method event" in err
+    code, out, err = run(capsys, "simulate", "watt", "--h", "1e-3", "--scale", "-1")
+    assert code != 0 and "scale must be a positive finite number" in err
+    batch = tmp_path / "b.npz"
+    code, out, err = run(capsys, "batch", "drill", "--param", "gamma1=0.1:0.9:2", "--h", "1e-2", "--t-end", "1",
+                         "--scale", "-1", "--out", str(batch))
+    assert code != 0 and "scale must be a positive finite number" in err
+    code, out, err = run(capsys, "batch", "drill", "--param", "gamma1=0.1:0.9:2", "--h", "1e-2", "--t-end", "1",
+                         "--scale", "2", "--out", str(batch))
+    assert code == 0 and batch.exists(), err
+
+
 def test_progress_draws_only_when_enabled_and_erases_itself():
     stream = io.StringIO()
     with cli.Progress("working", stream=stream, enabled=True, delay=0.0, interval=0.02) as progress:
