@@ -32,6 +32,14 @@ def test_default_outcome_is_the_final_state_of_each_point():
     assert not np.array_equal(res.outcomes[2, 0], res.outcomes[2, 1])
 
 
+def test_scale_reaches_the_batches():
+    """``simulate_options["scale"]`` is checked up front and is among the options every batch ran with."""
+    with pytest.raises(ns.ProblemError, match="scale must be a positive"):
+        sweep("watt", WATT, simulate_options={**SHORT, "scale": 0.0})
+    res = sweep("watt", {"A": [2.5], "B": [1.1]}, simulate_options={**SHORT, "scale": 1e8})
+    assert res.options["scale"] == 1e8
+
+
 def test_initial_states_are_an_axis():
     x0 = np.array([[-0.5, 1.0, 1.2], [0.3, 0.0, -0.4]])
     res = sweep("watt", {"A": [1.5, 2.0]}, x0=x0, simulate_options=SHORT)

@@ -477,13 +477,13 @@ def test_a_homogeneous_circuit_gives_the_same_trajectory_in_any_units(compiled):
 def test_scale_makes_the_step_tolerances_follow_the_units(compiled, v0, scale):
     """``scale`` = the units' factor: the run in small units is the V0 = 10 V run scaled, modes and all.
 
-    Measured: 1.7e-15–3e-15 against 4.6e-7 (compiled) and 0.85 (numpy) without ``scale`` at V0 = 1e-8 V; the
-    residuals are those of the run in volts (they are relative to ``scale + ‖q‖∞``).
+    Measured: 1.7e-15–3e-15 against 4.6e-7 (compiled) and 0.85 (numpy) without ``scale`` at V0 = 1e-8 V.
     """
     big, small = _scaled_runs(compiled, v0, scale=scale)
     assert np.abs(small.x / v0 - big.x / 10.0).max() <= 1e-12 * np.abs(big.x).max() / 10.0
     assert np.array_equal(small.mode[1:], big.mode[1:])
-    assert small.max_residual <= 10 * max(big.max_residual, 1e-16)
+    # relative to scale + |q|, the residuals are the volt run's (without scale: ~1e-25, absolute)
+    assert 0.1 * big.max_residual <= small.max_residual <= 10 * big.max_residual
     assert small.meta["options"]["scale"] == scale
 
 

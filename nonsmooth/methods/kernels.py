@@ -327,8 +327,8 @@ def solve_scalar(M, q, lb, ub, slb, sub, prev_z, prev_mode, first, scale):
             return False, prev_z, prev_mode, False, np.inf
         amb = count > 1
     w = M * z + q
-    return True, z, classify(w, ZERO_TOL * (scale + abs(q))), amb, branch_distance(w, z, lb, ub, slb, sub) / (
-        scale + abs(q))
+    size = scale + abs(q)  # problem_size of the scalar problem
+    return True, z, classify(w, ZERO_TOL * size), amb, branch_distance(w, z, lb, ub, slb, sub) / size
 
 
 @_njit

@@ -86,9 +86,8 @@ class StepSolver:
         sign, scale = self.sign, self.scale
         M = sign[:, None] * W
         qs = sign * q
-        # the backend's problem, of size one: w/s = M (λ/s) + q/s, λ/s in [lb, ub]/s (no change for s = 1)
-        qn, lbn, ubn, slbn, subn = (qs, lb, ub, slb, sub) if scale == 1.0 else (
-            qs / scale, lb / scale, ub / scale, slb / scale, sub / scale)
+        # the backend's problem, of size one: w/s = M (λ/s) + q/s, λ/s in [lb, ub]/s (dividing by 1 is exact)
+        qn, lbn, ubn, slbn, subn = qs / scale, lb / scale, ub / scale, slb / scale, sub / scale
         if np.array_equal(slb, lb) and np.array_equal(sub, ub):
             if self.constant_W:
                 res = self._prepared_for(key, M, lbn, ubn).solve(qn)
@@ -104,9 +103,7 @@ class StepSolver:
             self.name = "enum"
             if not solutions:
                 return NO_SOLUTION, np.inf, 0, False, "enum: no solution of the non-monotone step problem"
-        Z = np.ascontiguousarray(np.array(solutions, dtype=float).reshape(len(solutions), -1))
-        if scale != 1.0:
-            Z *= scale
+        Z = np.ascontiguousarray(np.array(solutions, dtype=float).reshape(len(solutions), -1)) * scale
         c = kernels.select(Z, Z.shape[0], M, qs, mode, lam, first, scale) if Z.shape[0] > 1 else 0
         lam[:] = Z[c]
         w = np.empty(qs.shape[0])  # w = M λ + q once, for the modes and the residual (as the compiled loop)
