@@ -482,7 +482,8 @@ def test_scale_makes_the_step_tolerances_follow_the_units(compiled, v0, scale):
     big, small = _scaled_runs(compiled, v0, scale=scale)
     assert np.abs(small.x / v0 - big.x / 10.0).max() <= 1e-12 * np.abs(big.x).max() / 10.0
     assert np.array_equal(small.mode[1:], big.mode[1:])
-    # relative to scale + |q|, the residuals are the volt run's (1.1e-16, 2.5e-16; without scale, at 1e-8 V: 4.6e-15, 9.3e-11)
+    # relative to scale + |q| the residuals are the volt run's (1.1e-16, 2.5e-16; at 1e-8 V without scale:
+    # 4.6e-15 compiled, 9.3e-11 numpy)
     assert 0.1 * big.max_residual <= small.max_residual <= 10 * big.max_residual
     assert small.meta["options"]["scale"] == scale
 
