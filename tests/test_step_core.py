@@ -127,6 +127,19 @@ def test_time_dependent_inputs_keep_the_lti_path():
         assert np.ptp(a.x[-1000:, 1]) > 0.1  # the source keeps it moving
 
 
+def test_the_m_gt_1_lti_loops_output_is_c_x_plus_e_plus_d_lambda():
+    """The compiled loop reads ``y`` off the step's ``w`` (``C x_{k+1} + e + D λ = q + W λ``): the product itself."""
+    A, B = np.array([[-1.0, 2.0], [-3.0, -0.5]]), np.array([[1.0, 0.0], [0.5, -1.0]])
+    C, D = np.array([[1.0, 0.0], [0.3, 1.0]]), np.array([[0.2, 0.0], [0.1, 0.4]])
+    source = ns.LinearSystem(A, B, C, ns.Complementarity(), D=D, e=lambda t: np.array([np.sin(7.0 * t), -0.2]))
+    for compiled in (True, False):
+        r = ns.simulate(source, [1.0, -1.0], (0.0, 3.0), h=1e-2, theta=0.5, compiled=compiled)
+        assert r.extras["loop"] == ("compiled" if compiled else "numpy") and (r.mode[1:] == MODE_INTERIOR).any()
+        e = np.array([source.input_e(t) for t in r.t[1:]])
+        np.testing.assert_allclose(r.y[1:], r.x[1:] @ C.T + e + r.lam[1:] @ D.T, rtol=0, atol=1e-14)
+        assert np.abs(r.lam).max() > 0.1  # the multipliers take part
+
+
 @pytest.mark.parametrize("compiled", [None, False])
 def test_a_faulty_time_dependent_input_is_named_with_its_time(compiled):
     """Inputs are tabulated chunk by chunk: a column or a scalar is a row, a wrong shape or NaN names its t."""
