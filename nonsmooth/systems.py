@@ -61,6 +61,15 @@ def _input(value, size: int, name: str):
     return as_vector(value, name, size=size)
 
 
+def is_numba_function(fn) -> bool:
+    """Whether ``fn`` is a numba function (a ``CPUDispatcher``), without importing numba for other callables."""
+    if type(fn).__module__.split(".")[0] != "numba":
+        return False
+    from numba.core.registry import CPUDispatcher
+
+    return isinstance(fn, CPUDispatcher)
+
+
 @dataclass(frozen=True, eq=False)
 class LinearSystem:
     """``x' = A x + a(t) + B λ``,  ``y = C x + e(t) + D λ``,  ``λ ∈ law(y)``.
@@ -141,6 +150,24 @@ class LinearSystem:
         value, size = (self.a, self.n) if name == "a" else (self.e, self.m)
         if not callable(value):
             return np.tile(value, (times.size, 1))
+        if is_numba_function(value):  # evaluated in compiled code: a Python call per time costs ≈ 1 µs
+            from numba.core.errors import TypingError
+
+            from .methods.compiled import input_tabulator
+
+            rows = np.empty((times.size, size))
+            times = np.ascontiguousarray(times, dtype=float)
+            p = np.empty(0) if self.args is None else self.args
+            try:
+                bad = input_tabulator(value, self.args is not None)(times, p, rows)
+            except TypingError as exc:
+                sig = "(t)" if self.args is None else "(t, p)"
+                detail = " ".join(line.strip() for line in str(exc).splitlines()[1:4] if line.strip())
+                raise ProblemError(f"the numba function {name}{sig} must take {sig} and return a number, an array "
+                                   f"or a tuple of numbers; compiling its table failed: {detail}") from None
+            if bad < 0:
+                return rows
+            self._input(value, float(times[bad]), name, size)  # raises, naming the time
         ts = times.tolist()
         try:
             rows = np.array([value(t) for t in ts] if self.args is None else [value(t, self.args) for t in ts],
@@ -156,7 +183,11 @@ class LinearSystem:
     def _input(self, value, t, name, size):
         if not callable(value):
             return value
-        out = np.asarray(value(t) if self.args is None else value(t, self.args), dtype=float).reshape(-1)
+        got = value(t) if self.args is None else value(t, self.args)
+        try:
+            out = np.asarray(got, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise ProblemError(f"{name}(t) must return numbers, got {got!r} at t = {t}") from None
         if out.shape != (size,):
             raise ProblemError(f"{name}(t) must return shape ({size},), got {out.shape} at t = {t}")
         return out

@@ -158,6 +158,55 @@ def test_a_faulty_time_dependent_input_is_named_with_its_time(compiled):
         ns.simulate(nan, [0.0], (0.0, 1.0), h=1e-2, compiled=compiled)
 
 
+def test_numba_inputs_are_tabulated_in_compiled_code(monkeypatch):
+    """A numba ``a(t)``/``e(t)`` fills its tables in compiled code, as the Python function's values, read alike."""
+    from nonsmooth.methods import compiled
+
+    made = []
+    original = compiled.input_tabulator
+    monkeypatch.setattr(compiled, "input_tabulator", lambda fn, has_args: made.append(fn) or original(fn, has_args))
+    A = np.array([[0.0, 1.0], [-1.0, -0.2]])
+    B, C = np.array([[0.0], [-1.0]]), np.array([[0.0, 1.0]])
+
+    def a(t, p):
+        return np.array([0.0, p[0] * np.sin(3.0 * t)])
+
+    def e(t, p):
+        return p[1] * np.cos(t)  # a number: e has one component
+
+    python = ns.LinearSystem(A, B, C, ns.Sign(), a=a, e=e, args=[2.0, 0.1])
+    jitted = ns.LinearSystem(A, B, C, ns.Sign(), a=numba.njit(a), e=numba.njit(e), args=[2.0, 0.1])
+    for compiled_loop in (True, False):
+        made.clear()
+        r0 = ns.simulate(python, [1.0, 0.0], (0.0, 30.0), h=1e-2, compiled=compiled_loop)
+        assert made == []
+        r1 = ns.simulate(jitted, [1.0, 0.0], (0.0, 30.0), h=1e-2, compiled=compiled_loop)
+        assert {fn.py_func for fn in made} == {a, e}
+        np.testing.assert_array_equal(r1.x, r0.x)
+        np.testing.assert_array_equal(r1.y, r0.y)
+        assert (r1.mode[1:] == MODE_INTERIOR).any() and np.ptp(r1.x[-500:, 1]) > 0.1
+    for value in (numba.njit(lambda t: np.array([[1.5]])), numba.njit(lambda t: (1.5,)), numba.njit(lambda t: 1.5)):
+        column = ns.LinearSystem([[-1.0]], [[-1.0]], [[1.0]], ns.Sign(), a=value)  # as the numpy loop reads it
+        assert ns.simulate(column, [0.0], (0.0, 40.0), h=1e-2).x[-1, 0] == pytest.approx(0.5, abs=1e-9)
+
+
+def test_a_faulty_numba_input_is_named():
+    A, B, C = [[-1.0]], [[-1.0]], [[1.0]]
+    grows = ns.LinearSystem(A, B, C, ns.Sign(), e=numba.njit(lambda t: np.zeros(1 if t < 0.5 else 2)))
+    with pytest.raises(ns.ProblemError, match=r"e\(t\) must return shape \(1,\), got \(2,\) at t = 0\.5"):
+        ns.simulate(grows, [0.0], (0.0, 1.0), h=1e-2)
+    nan = ns.LinearSystem(A, B, C, ns.Sign(), a=numba.njit(lambda t: np.array([np.nan if t > 0.25 else 0.0])))
+    with pytest.raises(ns.ProblemError, match=r"the input a\(t\) is NaN or inf at t = 0\.26"):
+        ns.simulate(nan, [0.0], (0.0, 1.0), h=1e-2)
+    one_argument = ns.LinearSystem(A, B, C, ns.Sign(), a=numba.njit(lambda t: np.ones(1)), args=[1.0])
+    with pytest.raises(ns.ProblemError, match=r"the numba function a\(t, p\) must take \(t, p\)"):
+        ns.simulate(one_argument, [0.0], (0.0, 1.0), h=1e-2)
+    for e in (numba.njit(lambda t: "volts"), lambda t: "volts"):
+        text = ns.LinearSystem(A, B, C, ns.Sign(), e=e)
+        with pytest.raises(ns.ProblemError, match=r"e\(t\) must return numbers, got 'volts' at t = 0"):
+            ns.simulate(text, [0.0], (0.0, 1.0), h=1e-2)
+
+
 def test_a_time_dependent_input_with_args():
     A = np.array([[-1.0]])
     system = ns.LinearSystem(A, [[-1.0]], [[1.0]], ns.Sign(), a=lambda t, p: np.array([p[0]]), args=[3.0])

@@ -61,7 +61,7 @@ import numpy as np
 from ..results import MODE_INTERIOR
 from . import kernels
 from .kernels import problem_size, residual_from, solve_box, solve_scalar
-from .lowlevel import borrowed, fill, stack_array
+from .lowlevel import borrowed, fill, fill_flat, stack_array
 
 # -- named state (numba types them as named tuples; defined here so cached code can refer to them) ------
 
@@ -777,6 +777,47 @@ def tabulate_bounds(times, p, lb, ub):
             ub[k, i] = hi
 
 
+def tabulate_input(times, p, out):
+    """``out[k, :] = USER_INPUT(times[k][, p])``: an LTI system's numba ``a(t)`` or ``e(t)``, tabulated.
+
+    Each value is read as the numpy loop reads it (:func:`~nonsmooth.methods.lowlevel.fill_flat`: a number,
+    an array of any shape, a tuple).
+
+    Returns −1, or the first ``k`` whose value does not have ``out``'s row size (the caller names it).
+    """
+    for k in range(times.shape[0]):
+        if HAS_ARGS:
+            ok = fill_flat(USER_INPUT(times[k], p), out[k])
+        else:
+            ok = fill_flat(USER_INPUT(times[k]), out[k])
+        if not ok:
+            return k
+    return -1
+
+
+#: The input tabulators built in this process, by ``(id(function), has_args)`` (:func:`input_tabulator`).
+_INPUT_TABULATORS: dict = {}
+
+
+def input_tabulator(fn, has_args: bool):
+    """:func:`tabulate_input` compiled for the numba function ``fn``: once per function, cached on disk.
+
+    Keyed on ``fn``'s source file as the loops are (:func:`specialise`), so a second process loads it.
+    """
+    key = (id(fn), bool(has_args))
+    if key not in _INPUT_TABULATORS:
+        text, cache = _source_key(fn)
+        h = hashlib.sha256(repr((has_args, numba.__version__, text)).encode())
+        h.update(_own_sources_digest())
+        tag = h.hexdigest()[:20]
+        g = {**globals(), "USER_INPUT": fn, "HAS_ARGS": bool(has_args)}
+        if len(_INPUT_TABULATORS) >= BY_OBJECT_KEPT:
+            del _INPUT_TABULATORS[next(iter(_INPUT_TABULATORS))]
+        _INPUT_TABULATORS[key] = (fn, _bind(tabulate_input, g, "tabulate_input", tag, cache))
+    return _INPUT_TABULATORS[key][1]
+
+
+USER_INPUT = None
 USER_LB = USER_UB = None
 RUN = TABULATE = DATA_OF = None
 #: Whether the batch calls :func:`steps` with work arrays (every kind but ``lti_scalar``: its ``RUN`` takes none).

@@ -181,3 +181,47 @@ def _fill_overload(value, out):
     scope: dict = {}
     exec(src, scope)  # noqa: S102 - generated from the numba types above, no user text
     return scope["impl"]
+
+
+def fill_flat(value, out):
+    """Copy a number, array (any shape) or flat tuple of ``out``'s size into the 1-D ``out``, in order.
+
+    The rule an input ``a(t)``, ``e(t)`` is read by, ``np.asarray(value).reshape(-1)`` (a scalar, a column,
+    a row); ``False`` when the size differs. (Pure Python here; compiled by the overload below.)
+    """
+    flat = np.asarray(value, dtype=float).reshape(-1)
+    if flat.size != out.size:
+        return False
+    out[:] = flat
+    return True
+
+
+@overload(fill_flat)
+def _fill_flat_overload(value, out):
+    if not (isinstance(out, types.Array) and out.ndim == 1):
+        return None
+    if isinstance(value, types.Number):
+        def number(value, out):
+            if out.shape[0] != 1:
+                return False
+            out[0] = value
+            return True
+        return number
+    if isinstance(value, types.Array):
+        def array(value, out):
+            if value.size != out.shape[0]:
+                return False
+            i = 0
+            for v in np.nditer(value):
+                out[i] = v.item()
+                i += 1
+            return True
+        return array
+    if isinstance(value, types.BaseTuple) and all(isinstance(item, types.Number) for item in value):
+        L = len(value)
+        src = "\n".join(["def impl(value, out):", f"    if out.shape[0] != {L}:", "        return False"]
+                        + [f"    out[{i}] = value[{i}]" for i in range(L)] + ["    return True"])
+        scope: dict = {}
+        exec(src, scope)  # noqa: S102 - generated from the tuple's length, no user text
+        return scope["impl"]
+    return None

@@ -63,6 +63,7 @@ from ..errors import ProblemError, SolverError
 from ..events import EventLog, crossed, evaluate, locate, normalise_events, value_of
 from ..onestep import DEFAULT_TOL
 from ..results import RunStatus, SimulationResult
+from ..systems import is_numba_function
 from . import compiled as core
 from . import kernels, stepping
 from .lowlevel import fill
@@ -322,14 +323,6 @@ class StepTables:
 # -- choosing the loop -----------------------------------------------------------------------------------
 
 
-def _is_numba(fn) -> bool:
-    try:
-        from numba.core.registry import CPUDispatcher
-    except ImportError:  # pragma: no cover
-        return False
-    return isinstance(fn, CPUDispatcher)
-
-
 def _model_functions(system) -> dict:
     """Slot name → the nonlinear system's callables (a constant ``G`` is data, not a slot)."""
     out = {"USER_F": system.f, "USER_G": system.g}
@@ -351,7 +344,7 @@ def _numba_bounds(law) -> dict | None:
     bounds = {}
     for slot, value in (("USER_LB", law.lb), ("USER_UB", law.ub)):
         if callable(value):
-            if not _is_numba(value):
+            if not is_numba_function(value):
                 return None
             bounds[slot] = value
         elif isinstance(value, tuple):
@@ -386,7 +379,7 @@ def compiled_support(system, m: int, monotone: bool) -> tuple[bool, str]:
 
 def _numba_model(system) -> bool:
     """Whether every callable of a nonlinear system is already a numba function (the user opted in)."""
-    return all(_is_numba(fn) for fn in _model_functions(system).values())
+    return all(is_numba_function(fn) for fn in _model_functions(system).values())
 
 
 def choose_loop(system, m, monotone, backend, backend_options, compiled) -> tuple[bool, str]:
