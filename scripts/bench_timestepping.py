@@ -127,8 +127,11 @@ def bridge_system(ns, p):
     return ns.LinearSystem(A, B, C, law=ns.Complementarity(), D=D)
 
 
-def rectifier_system(ns, np, p):
-    """Siconos' DiodeBridgePowSup example: x = v_C, the source V cos(ω t) in e(t)."""
+def rectifier_system(ns, np, p, jit=None):
+    """Siconos' DiodeBridgePowSup example: x = v_C, the source V cos(ω t) in e(t).
+
+    ``jit``: ``numba.njit`` to give the source as a numba function (tabulated in compiled code), else Python.
+    """
     R, Cf, thr, omega, amp = p["R"], p["Cf"], p["threshold"], p["omega"], p["amplitude"]
     D = np.zeros((4, 4))
     D[0, 1], D[1, 0], D[1, 2], D[1, 3], D[2, 1], D[3, 1] = -1.0, 1.0, 1.0, -1.0, -1.0, 1.0
@@ -141,7 +144,7 @@ def rectifier_system(ns, np, p):
         return np.array([e0, e1, e2 - v, e3 + v])
 
     return ns.LinearSystem([[-1.0 / (R * Cf)]], [[1.0 / Cf, 0.0, 1.0 / Cf, 0.0]], [[1.0], [0.0], [1.0], [0.0]],
-                           law=ns.Complementarity(), D=D, e=source)
+                           law=ns.Complementarity(), D=D, e=source if jit is None else jit(source))
 
 
 # --------------------------------------------------------------------------------------
@@ -628,8 +631,12 @@ def main(argv=None):  # noqa: C901 - one linear report
     # ================= Rectifier with a sinusoidal source
     rp = RECTIFIER
     rect = rectifier_system(ns, np, rp)
+    import numba
+
+    rect_nb = rectifier_system(ns, np, rp, jit=numba.njit)
     rx0 = np.array([0.0])
     (wall_first_r, _), first_r = timed(lambda: ns.simulate(rect, rx0, (0.0, 1e-5), h=1e-6, theta=rp["theta"]))
+    (wall_first_rn, _), _ = timed(lambda: ns.simulate(rect_nb, rx0, (0.0, 1e-5), h=1e-6, theta=rp["theta"]))
     say()
     say("## Rectifier driven by a sinusoidal source (LTI complementarity, m = 4, time-dependent input; "
         "Siconos' DiodeBridgePowSup example, θ = 0.5)")
@@ -638,16 +645,21 @@ def main(argv=None):  # noqa: C901 - one linear report
         f"returning e(t) = z0 + {rp['amplitude']:g} cos({rp['omega']:g} t) (0, 0, −1, 1) (evaluated by the library "
         "chunk by chunk in Python, then the compiled loop). Siconos: `plugin` — the example's `FirstOrderLinearR` "
         "with the C plugin `SinPo` for e(t); `python` — `FirstOrderLinearTIR` whose e vector the Python step loop "
-        "rewrites before each step. × Siconos against the faster of the two.")
+        "rewrites before each step. × Siconos against the faster of the two. `ours, e(t) a numba function`: the same "
+        "`source` passed through `numba.njit`, so the library tabulates it in compiled code (the analogue of "
+        "Siconos' C plugin).")
     say()
     say(f"- compiled loop in this process, before timing (the same `lti` loop as the bridge): "
         f"`extras['compile_time']` {first_r.extras.get('compile_time', math.nan):.3f} s "
-        f"(first call {wall_first_r:.3f} s)")
+        f"(first call {wall_first_r:.3f} s; the numba source's first call, its tabulator compiled or loaded: "
+        f"{wall_first_rn:.3f} s)")
     for i, (hr, Tr) in enumerate(rect_configs):
         Kr = round(Tr / hr)
         r_steps = sample_steps_for(Kr, 50)
         ours = {"c": ("ours, default (compiled)",
-                      lambda hr=hr, Tr=Tr: ns.simulate(rect, rx0, (0.0, Tr), h=hr, theta=rp["theta"]))}
+                      lambda hr=hr, Tr=Tr: ns.simulate(rect, rx0, (0.0, Tr), h=hr, theta=rp["theta"])),
+                "nb": ("ours, default (compiled), e(t) a numba function",
+                       lambda hr=hr, Tr=Tr: ns.simulate(rect_nb, rx0, (0.0, Tr), h=hr, theta=rp["theta"]))}
         if i == 0:
             ours["np"] = ("ours, numpy loop `compiled=False`",
                           lambda hr=hr, Tr=Tr: ns.simulate(rect, rx0, (0.0, Tr), h=hr, theta=rp["theta"],
@@ -669,6 +681,7 @@ def main(argv=None):  # noqa: C901 - one linear report
         for line in table(list(rows.values()), sic):
             say(line)
         summary.append(("Rectifier, e(t)", f"h = {hr:g}, T = {Tr:g}", rows["c"], sic, None))
+        summary.append(("Rectifier, numba e(t)", f"h = {hr:g}, T = {Tr:g}", rows["nb"], sic, None))
         ri = np.array(r_steps)
         say()
         say("| comparison | max abs difference in x | max abs difference in λ |")
@@ -684,6 +697,9 @@ def main(argv=None):  # noqa: C901 - one linear report
             ex, el = max_diff(res["c"].x, res["np"].x), max_diff(res["c"].lam, res["np"].lam)
             say(f"| ours compiled vs ours numpy loop, every step | {fmt_err(ex)} | {fmt_err(el)} |")
             accuracy.append(("Rectifier", f"compiled vs numpy, every step, T = {Tr:g}", ex, el, TOL_NUMPY))
+        ex, el = max_diff(res["c"].x, res["nb"].x), max_diff(res["c"].lam, res["nb"].lam)
+        say(f"| ours, numba e(t) vs Python e(t), every step | {fmt_err(ex)} | {fmt_err(el)} |")
+        accuracy.append(("Rectifier", f"numba vs Python e(t), every step, T = {Tr:g}", ex, el, TOL_NUMPY))
 
     # ================= Compile / cache
     compile_rows, drill_walls = [], []
