@@ -35,6 +35,14 @@ def complementarity_m2():
     return ns.LinearSystem(A, B, B.T.copy(), ns.Complementarity(), D=0.1 * np.eye(2))
 
 
+def relay_m2():
+    """An LTI system with two asymmetric relays (m = 2, both bounds finite: the box VI's LCP has four unknowns)."""
+    A = np.array([[0.0, 1.0], [-2.0, -0.05]])
+    B = np.array([[0.0, 0.3], [-1.0, -0.4]])
+    return ns.LinearSystem(A, B, -B.T, [ns.Relay(-1.0, 2.0), ns.Relay(-0.2, 0.5)], D=-0.05 * np.eye(2),
+                           a=[0.0, 0.4])  # λ = -y's relays: W = -(h Bᵀ S B + 0.05 I) monotone for them
+
+
 CASES = {
     "watt": lambda: ns.get_problem("watt", t_span=(0.0, 10.0)),
     "chua": lambda: ns.get_problem("chua", t_span=(0.0, 2.0)),
@@ -43,6 +51,7 @@ CASES = {
     "stiction": lambda: ns.get_problem("stiction", t_span=(0.0, 10.0)),
     "args": lambda: (friction_oscillator(), [1.0, 0.0], (0.0, 10.0)),
     "complementarity_m2": lambda: (complementarity_m2(), [1.0, 0.0], (0.0, 10.0)),
+    "relay_m2": lambda: (relay_m2(), [3.0, 0.0], (0.0, 20.0)),
 }
 
 
@@ -57,7 +66,7 @@ def _case(name):
 @pytest.mark.parametrize("name", list(CASES))
 def test_compiled_and_numpy_loops_give_the_same_trajectory(name, theta):
     system, x0, t_span = _case(name)
-    h = 1e-2 if name in ("stiction", "args", "complementarity_m2") else 1e-3
+    h = 1e-2 if name in ("stiction", "args", "complementarity_m2", "relay_m2") else 1e-3
     a = ns.simulate(system, x0, t_span, h=h, theta=theta)
     b = ns.simulate(system, x0, t_span, h=h, theta=theta, compiled=False)
     assert a.extras["loop"] == "compiled" and b.extras["loop"] == "numpy"
@@ -66,6 +75,8 @@ def test_compiled_and_numpy_loops_give_the_same_trajectory(name, theta):
     np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-12 if linear else 1e-10)
     np.testing.assert_allclose(a.lam[1:], b.lam[1:], rtol=0, atol=1e-9)
     np.testing.assert_array_equal(a.mode[1:], b.mode[1:])
+    if name == "relay_m2":  # Lemke after failed guesses, on the box VI's reduction kept from the first call
+        assert a.extras["lemke_calls"] >= 5 and (a.mode[1:] == MODE_INTERIOR).any() and (a.mode[1:] != 0).any()
 
 
 def test_m_gt_1_steps_start_from_the_previous_mode():

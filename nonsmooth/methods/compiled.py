@@ -177,7 +177,8 @@ def make_work(n, m):
     """
     if SCALAR_STEP:  # a compile-time constant: the scalar loops never type box_work (nor its solve)
         box = kernels.BoxWork(np.empty(0, dtype=np.int64), np.empty((0, 0)), np.empty(0), np.empty(0, dtype=np.int64),
-                              np.empty((0, 0, 0)), np.empty((0, 0)), np.empty((0, 1)), np.empty(0))
+                              np.empty((0, 0, 0)), np.empty((0, 0)), np.empty((0, 1)), np.empty(0), np.empty(0),
+                              np.empty(0, dtype=np.int64))
     else:
         box = BOX_WORK(m)
     explicit = np.empty(n)
@@ -980,7 +981,7 @@ def run_batch(lo, hi, grid, opts, datas, P, tabs, timed_bounds, chunk, X, LAM, M
 
 #: Source files whose change must invalidate every specialised loop (numba tracks only the file of
 #: the function it caches, not the functions it calls).
-_OWN_SOURCES = (__file__, kernels.__file__, sys.modules[kernels._lemke_box.py_func.__module__].__file__,
+_OWN_SOURCES = (__file__, kernels.__file__, sys.modules[kernels._lemke_affine.py_func.__module__].__file__,
                 sys.modules[kernels.crossed.py_func.__module__].__file__, sys.modules[borrowed.__module__].__file__)
 _SPECIALISED: dict = {}
 #: The specialisations by the identity of the model's function objects (kept alive here, so no other object

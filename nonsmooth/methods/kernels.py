@@ -42,14 +42,15 @@ import numba
 import numpy as np
 
 from .. import events as _events
-from ..backends.lemke import compiled_lemke_box, default_max_pivots
+from ..backends.lemke import box_reduction, compiled_lemke_affine, default_max_pivots
 from ..modes import ZERO_TOL
 from ..results import MODE_INTERIOR, MODE_LOWER, MODE_UPPER
 
 _njit = numba.njit(cache=True)
 #: The functions on every step's path are inlined into the loop (numba IR inlining: no call, no reference counting).
 _inline = numba.njit(cache=True, inline="always")
-_lemke_box = compiled_lemke_box()
+_lemke_affine = compiled_lemke_affine()
+_box_reduction = box_reduction  # registered as a numba jitable by compiled_lemke_affine
 _max_pivots = numba.njit(cache=True)(default_max_pivots)
 #: The crossing rule of user events, the same function the Python loops and the other methods call.
 crossed = _inline(_events.crossed)
@@ -212,8 +213,9 @@ def scalar_candidates(Ms, qs, lb, ub, slb, sub, prev_z, Z, scale):
 #: Work arrays of :func:`solve_box` for ``m`` components (:func:`box_work`): the interior index, the interior
 #: system, the previous mode's solution, and the cache of mode operators (:func:`mode_operator`): per slot the
 #: mode's code ``key`` (−1: empty), ``Z`` and ``z0``, and the system's right-hand sides ``R``; ``w = Mz + q``
-#: of the solution found (:func:`affine`), which the loop's residual reads (:func:`residual_from`).
-BoxWork = namedtuple("BoxWork", "idx A held key Z z0 R w")
+#: of the solution found (:func:`affine`), which the loop's residual reads (:func:`residual_from`); Lemke's
+#: reduction of the box VI to an LCP, flat (:func:`lcp_views`), and its size (0: not built; :func:`lemke_box`).
+BoxWork = namedtuple("BoxWork", "idx A held key Z z0 R w lcp lcp_n")
 
 #: Slots of the mode-operator cache (direct-mapped on the mode's base-3 code).
 MODE_SLOTS = 64
@@ -225,8 +227,28 @@ def box_work(m):
     key = np.empty(MODE_SLOTS, dtype=np.int64)
     for i in range(MODE_SLOTS):
         key[i] = -1
+    lcp_n = np.empty(1, dtype=np.int64)
+    lcp_n[0] = 0
     return BoxWork(np.empty(m, dtype=np.int64), np.empty((m, m)), np.empty(m), key,
-                   np.empty((MODE_SLOTS, m, m)), np.empty((MODE_SLOTS, m)), np.empty((m, m + 1)), np.empty(m))
+                   np.empty((MODE_SLOTS, m, m)), np.empty((MODE_SLOTS, m)), np.empty((m, m + 1)), np.empty(m),
+                   np.empty(lcp_size(m)), lcp_n)
+
+
+@_inline
+def lcp_size(m):
+    """Floats of :func:`~nonsmooth.backends.lemke.box_reduction`'s ``(M_lcp, R, q_off, P, z_base)`` at most (n ≤ 2m)."""
+    n = 2 * m
+    return n * n + n * m + n + m * n + m
+
+
+@_inline
+def lcp_views(buf, n, m):
+    """``(M_lcp, R, q_off, P, z_base)`` of an LCP of size ``n``, C-contiguous views into ``buf``."""
+    a = n * n
+    b = a + n * m
+    c = b + n
+    d = c + m * n
+    return (buf[:a].reshape((n, n)), buf[a:b].reshape((n, m)), buf[b:c], buf[c:d].reshape((m, n)), buf[d:d + m])
 
 
 @_inline
@@ -351,6 +373,40 @@ def scalar_branches(M, q, lb, ub, slb, sub, prev_z, prev_mode, first, scale):
     return count, Z[c, 0]
 
 
+@_njit
+def lemke_box(M, q, lb, ub, lcp, lcp_n, constant):
+    """Lemke on the box VI ``(M, q, lb, ub)``: ``(z, code, pivots)`` (:mod:`nonsmooth.backends.lemke`'s kernels).
+
+    The box VI is reduced to an LCP (:func:`~nonsmooth.backends.lemke.box_reduction`) kept in the flat
+    ``lcp`` (:func:`lcp_views`; ``lcp_n[0]`` its size, 0 when empty). With ``constant`` (the same ``M`` and
+    bounds on every call with these arrays) it is built on the first call only — a Lemke call on the
+    rectifier's four diodes ≈ 1 → 0.5 µs; otherwise on every call, and marked as no constant call's.
+    Not inlined: one call into it from the loop, as into ``lemke_box_kernel`` before it (first compile).
+    """
+    m = q.shape[0]
+    n = lcp_n[0] if constant else 0
+    if n == 0:
+        M_lcp, R_lcp, q_off, P_lcp, z_base = _box_reduction(M, lb, ub)
+        n = q_off.shape[0]
+        at = 0
+        for i in range(n):  # loops, not slice assignment (which compiles numba's error formatting)
+            for j in range(n):
+                lcp[at + i * n + j] = M_lcp[i, j]
+        at += n * n
+        for i in range(n):
+            for j in range(m):
+                lcp[at + i * m + j] = R_lcp[i, j]
+            lcp[at + n * m + i] = q_off[i]
+        at += n * m + n
+        for i in range(m):
+            for j in range(n):
+                lcp[at + i * n + j] = P_lcp[i, j]
+            lcp[at + m * n + i] = z_base[i]
+        lcp_n[0] = n if constant else 0
+    M_lcp, R_lcp, q_off, P_lcp, z_base = lcp_views(lcp, n, m)
+    return _lemke_affine(M_lcp, R_lcp, q_off, P_lcp, z_base, q, _max_pivots(n))
+
+
 @_inline
 def solve_box(Ms, qs, lb, ub, lam, mode, first, counters, work, constant, size):
     """m > 1, monotone: the previous step's mode, else Lemke on the box VI.
@@ -358,7 +414,8 @@ def solve_box(Ms, qs, lb, ub, lam, mode, first, counters, work, constant, size):
     The previous mode's solution is its affine map of ``q`` (:func:`mode_operator`), verified by
     :func:`holds_by_operator`. With ``constant`` (the same ``M`` and bounds on every call with this
     ``work``: an LTI system's steps of size ``h`` with constant bounds) the map is cached per mode
-    (built the first time the mode is tried): a step is then a matrix-vector product, not an elimination.
+    (built the first time the mode is tried): a step is then a matrix-vector product, not an elimination;
+    and Lemke's reduction of the box VI to an LCP is built once (:func:`lemke_box`).
 
     Returns ``(solved, ambiguous, pivots)``; ``work``: :func:`box_work` (no allocation per step). Lemke,
     not a search over the neighbouring modes, follows a failed guess: where a step's multipliers form a
@@ -366,7 +423,7 @@ def solve_box(Ms, qs, lb, ub, lam, mode, first, counters, work, constant, size):
     measured 1.6× faster on the diode bridge picked another λ there (6.4 against 0).
     """
     m = qs.shape[0]
-    idx, A, held, key, Z, z0, R, w = work
+    idx, A, held, key, Z, z0, R, w, lcp, lcp_n = work
     tol = ZERO_TOL * size  # size: problem_size(qs, scale), the caller's
     if not first:
         if constant and m <= 39:  # 3^39 < 2^63: the code is exact
@@ -386,11 +443,7 @@ def solve_box(Ms, qs, lb, ub, lam, mode, first, counters, work, constant, size):
             counters[2] += 1
             return True, False, 0
     counters[3] += 1
-    size = m  # of the reduced LCP (lemke.box_reduction): one more unknown per doubly bounded or free component
-    for i in range(m):
-        if np.isfinite(lb[i]) == np.isfinite(ub[i]):
-            size += 1
-    z, code, pivots = _lemke_box(Ms, qs, lb, ub, _max_pivots(size))
+    z, code, pivots = lemke_box(Ms, qs, lb, ub, lcp, lcp_n, constant)
     if code != 0:
         return False, False, pivots
     for j in range(m):  # a loop, not lam[:] = z (whose shape check compiles numba's error formatting)
