@@ -42,7 +42,7 @@ def as_vector(value, name: str, *, size: int | None = None, allow_inf: bool = Fa
         raise ProblemError(f"{name} must be a 1-D vector, got an array with shape {arr.shape}")
     if size is not None and arr.shape[0] != size:
         raise ProblemError(f"{name} must have length {size}, got {arr.shape[0]}")
-    if np.any(np.isnan(arr)) or (not allow_inf and not np.all(np.isfinite(arr))):
+    if not np.isfinite(arr).all() and (not allow_inf or np.isnan(arr).any()):  # methods: a call's µs, not np.all's
         what = "NaN" if allow_inf else "NaN or inf"
         raise ProblemError(f"{name} must not contain {what}")
     return arr

@@ -49,13 +49,16 @@ class LawArrays:
         return self.sign.shape[0]
 
     def copy(self) -> "LawArrays":
-        """The same normal form in new arrays."""
-        return LawArrays(*(np.array(getattr(self, f)) for f in ("sign", "lb", "ub", "static_lb", "static_ub")))
+        """The same normal form in new arrays (and :attr:`monotone` when it is known: the same values)."""
+        out = LawArrays(*(np.array(getattr(self, f)) for f in ("sign", "lb", "ub", "static_lb", "static_ub")))
+        if "monotone" in self.__dict__:
+            out.__dict__["monotone"] = self.__dict__["monotone"]
+        return out
 
     @cached_property
     def monotone(self) -> bool:
         """Whether no component has a static interval larger than its dynamic one."""
-        return bool(np.all(self.static_lb == self.lb) and np.all(self.static_ub == self.ub))
+        return bool((self.static_lb == self.lb).all() and (self.static_ub == self.ub).all())
 
 
 @functools.lru_cache(maxsize=256)
@@ -67,6 +70,7 @@ def _constant_arrays(law: "Law", m: int) -> LawArrays:
     out = law._arrays(m, 0.0, None)
     for name in ("sign", "lb", "ub", "static_lb", "static_ub"):
         getattr(out, name).flags.writeable = False
+    out.monotone  # noqa: B018 - computed once here, carried by the copies handed out
     return out
 
 
