@@ -76,7 +76,8 @@ def test_compiled_and_numpy_loops_give_the_same_trajectory(name, theta):
     np.testing.assert_allclose(a.lam[1:], b.lam[1:], rtol=0, atol=1e-9)
     np.testing.assert_array_equal(a.mode[1:], b.mode[1:])
     if name == "relay_m2":  # Lemke after failed guesses, on the box VI's reduction kept from the first call
-        assert a.extras["lemke_calls"] >= 5 and (a.mode[1:] == MODE_INTERIOR).any() and (a.mode[1:] != 0).any()
+        assert a.extras["lemke_calls"] >= 5 and (a.mode[1:] == MODE_INTERIOR).any()
+        assert (a.mode[1:] != MODE_INTERIOR).any()
 
 
 def test_m_gt_1_steps_start_from_the_previous_mode():
@@ -179,11 +180,12 @@ def test_numba_inputs_are_tabulated_in_compiled_code(monkeypatch):
     A = np.array([[0.0, 1.0], [-1.0, -0.2]])
     B, C = np.array([[0.0], [-1.0]]), np.array([[0.0, 1.0]])
 
+    # arithmetic only (no libm call, whose numba and numpy implementations may differ in the last bit elsewhere)
     def a(t, p):
-        return np.array([0.0, p[0] * np.sin(3.0 * t)])
+        return np.array([0.0, p[0] * (1.0 - (t % 2.0))])  # a sawtooth load
 
     def e(t, p):
-        return p[1] * np.cos(t)  # a number: e has one component
+        return p[1] * t / (1.0 + t)  # a number: e has one component
 
     python = ns.LinearSystem(A, B, C, ns.Sign(), a=a, e=e, args=[2.0, 0.1])
     jitted = ns.LinearSystem(A, B, C, ns.Sign(), a=numba.njit(a), e=numba.njit(e), args=[2.0, 0.1])

@@ -59,6 +59,7 @@ import numba
 import numpy as np
 
 from ..results import MODE_INTERIOR
+from ..systems import is_numba_function
 from . import kernels
 from .kernels import problem_size, residual_from, solve_box, solve_scalar
 from .lowlevel import borrowed, fill, fill_flat, stack_array
@@ -1026,7 +1027,7 @@ def _source_key(fn) -> tuple[str, bool]:
 
 def _as_numba(fn, what: str):
     """``fn`` as a numba dispatcher (``numba.njit(fn)`` for a plain Python function)."""
-    if isinstance(fn, numba.core.registry.CPUDispatcher):
+    if is_numba_function(fn):
         return fn
     if not callable(fn):
         raise TypeError(f"{what} must be callable")

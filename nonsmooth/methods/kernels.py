@@ -395,22 +395,19 @@ def lemke_box(M, q, lb, ub, lcp, lcp_n, constant):
         return _lemke(M, q, _max_pivots(m))
     n = lcp_n[0] if constant else 0
     if n == 0:
-        M_lcp, R_lcp, q_off, P_lcp, z_base = _box_reduction(M, lb, ub)
-        n = q_off.shape[0]
-        at = 0
+        M_r, R_r, q_r, P_r, z_r = _box_reduction(M, lb, ub)
+        n = q_r.shape[0]
+        M_v, R_v, q_v, P_v, z_v = lcp_views(lcp, n, m)
         for i in range(n):  # loops, not slice assignment (which compiles numba's error formatting)
             for j in range(n):
-                lcp[at + i * n + j] = M_lcp[i, j]
-        at += n * n
-        for i in range(n):
+                M_v[i, j] = M_r[i, j]
             for j in range(m):
-                lcp[at + i * m + j] = R_lcp[i, j]
-            lcp[at + n * m + i] = q_off[i]
-        at += n * m + n
+                R_v[i, j] = R_r[i, j]
+            q_v[i] = q_r[i]
         for i in range(m):
             for j in range(n):
-                lcp[at + i * n + j] = P_lcp[i, j]
-            lcp[at + m * n + i] = z_base[i]
+                P_v[i, j] = P_r[i, j]
+            z_v[i] = z_r[i]
         lcp_n[0] = n if constant else 0
     M_lcp, R_lcp, q_off, P_lcp, z_base = lcp_views(lcp, n, m)
     return _lemke_affine(M_lcp, R_lcp, q_off, P_lcp, z_base, q, _max_pivots(n))
