@@ -25,7 +25,7 @@ def as_matrix(value, name: str, *, shape: tuple[int | None, int | None] | None =
         for axis, want in enumerate(shape):
             if want is not None and arr.shape[axis] != want:
                 raise ProblemError(f"{name} must have shape {_shape_text(shape)}, got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():  # the method: a call's µs, not np.all's
         raise ProblemError(f"{name} must be finite, it contains NaN or inf")
     return arr
 

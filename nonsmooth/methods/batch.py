@@ -284,10 +284,23 @@ def _dedup(values: list, key) -> list:
     return [seen.setdefault(key(v), v) for v in values]
 
 
-def _per_unique(items: list, fn) -> list:
-    """``[fn(item) for item in items]``, ``fn`` called once per distinct object (shared results)."""
+def _per_unique(items: list, fn, key=id) -> list:
+    """``[fn(item) for item in items]``, ``fn`` called once per distinct ``key(item)`` (shared results)."""
     done: dict = {}
-    return [done[id(it)] if id(it) in done else done.setdefault(id(it), fn(it)) for it in items]
+    out = []
+    for it in items:
+        k = key(it)
+        out.append(done[k] if k in done else done.setdefault(k, fn(it)))
+    return out
+
+
+def _value_key(obj):
+    """``obj`` as a dictionary key by value (equal laws are one key), or by identity when it is unhashable."""
+    try:
+        hash(obj)
+    except TypeError:
+        return ("id", id(obj))
+    return obj
 
 
 def _array_key(arrays) -> bytes:
@@ -386,8 +399,13 @@ def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: f
     compile_time = time.perf_counter() - t_c
     timed_bounds = spec.tabulate is not None
     tabs = _member_tables(systems, m, grid, timed_bounds)
-    datas = _stack(_dedup(_per_unique(systems, lambda s: step_data(
-        s, grid, theta, np.ascontiguousarray(s.law_arrays(m, grid.t0).sign, float), m)), _array_key))
+    # a law's sign depends on neither t nor args: once per distinct law (a problem function builds an equal law
+    # per member, and evaluating its callable bounds from Python costs ≈ 70 µs a member)
+    signs = _per_unique(systems, lambda s: np.ascontiguousarray(s.law_arrays(m, grid.t0).sign, float),
+                        key=lambda s: _value_key(s.law))
+    datas = _stack(_dedup(_per_unique(list(zip(systems, signs)), lambda pair: step_data(pair[0], grid, theta,
+                                                                                          pair[1], m),
+                                      key=lambda pair: id(pair[0])), _array_key))
     P = np.ascontiguousarray(columns["args"]) if "args" in columns else np.array(
         [np.empty(0) if s.args is None else s.args for s in systems], dtype=float).reshape(N, -1)
     core_grid = core.StepGrid(float(grid.t0), float(grid.h), float(grid.t1), int(grid.n_steps))
