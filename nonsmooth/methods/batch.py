@@ -403,9 +403,9 @@ def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: f
     # per member, and evaluating its callable bounds from Python costs ≈ 70 µs a member)
     signs = _per_unique(systems, lambda s: np.ascontiguousarray(s.law_arrays(m, grid.t0).sign, float),
                         key=lambda s: _value_key(s.law))
-    datas = _stack(_dedup(_per_unique(list(zip(systems, signs)), lambda pair: step_data(pair[0], grid, theta,
-                                                                                          pair[1], m),
-                                      key=lambda pair: id(pair[0])), _array_key))
+    members = list(zip(systems, signs))
+    datas = _stack(_dedup(_per_unique(members, lambda sys_sign: step_data(sys_sign[0], grid, theta, sys_sign[1], m),
+                                      key=lambda sys_sign: id(sys_sign[0])), _array_key))
     P = np.ascontiguousarray(columns["args"]) if "args" in columns else np.array(
         [np.empty(0) if s.args is None else s.args for s in systems], dtype=float).reshape(N, -1)
     core_grid = core.StepGrid(float(grid.t0), float(grid.h), float(grid.t1), int(grid.n_steps))
