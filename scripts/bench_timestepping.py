@@ -38,9 +38,11 @@ one-step problem of the law):
 Siconos is importable only from the system interpreter (``--siconos-python``,
 default ``/usr/bin/python3``); its halves run as subprocesses that print JSON,
 and are skipped (with a message) when it is absent. Every timing is repeated
-``--repeats`` times, interleaved ours/Siconos round by round so both see the same
-machine load; the tables give the best and the median, and the ratios use the
-best (the least disturbed run on a shared machine). Our times are taken around
+``--repeats`` rounds, interleaved ours/Siconos round by round so both see the same
+machine load, each side running twice back to back in a round (``Bench``: a run
+timed right after waiting idle for the other side's subprocess starts on a
+sleeping machine); the tables give the best and the median, and the ratios use
+the best (the least disturbed run on a shared machine). Our times are taken around
 the whole ``simulate()`` call (validation, one-step matrices, tables, the
 loop, the result); Siconos' around its step loop only (model construction
 excluded), which favours Siconos, and so does running them with one BLAS thread
@@ -189,10 +191,13 @@ class Timings:
 
     def __init__(self, label: str):
         self.label, self.steps, self.walls, self.cpus, self.note = label, None, [], [], ""
+        self.first_walls: list[float] = []  # the first run of each round's pair (Bench.BACK_TO_BACK)
 
-    def add(self, wall_cpu: tuple[float, float], steps: int):
+    def add(self, wall_cpu: tuple[float, float], steps: int, first: bool = True):
         self.walls.append(wall_cpu[0])
         self.cpus.append(wall_cpu[1])
+        if first:
+            self.first_walls.append(wall_cpu[0])
         self.steps = steps
 
     @property
@@ -215,6 +220,11 @@ class Timings:
     def cpu_rate(self):
         return self.steps / min(self.cpus) if self.cpus else math.nan
 
+    @property
+    def first_rate(self):
+        """Steps/s of the best first run of a round (the only run per round before 2026-12-18)."""
+        return self.steps / min(self.first_walls) if self.first_walls else math.nan
+
 
 def timed(fn):
     """((wall, CPU) seconds, result) of ``fn()``; CPU time is this process's, all threads."""
@@ -228,7 +238,18 @@ def sample_steps_for(K: int, n: int = 20, extra=()) -> list[int]:
 
 
 class Bench:
-    """Interleaved rounds: every ours configuration, then every Siconos one, ``R`` times."""
+    """Interleaved rounds: every ours configuration, then every Siconos one, ``R`` times.
+
+    In each round each side runs :attr:`BACK_TO_BACK` times back to back — ours that many ``simulate()``
+    calls, Siconos that many model builds and step loops in its one process — and every run counts. A
+    single run per round timed ours always right after waiting idle for Siconos' subprocess, while Siconos'
+    loop starts right after its own model construction: a 1 ms call of ours (the diode bridge's 5 000 steps)
+    took 1.8–2.0 ms there against 1.2 ms back to back, and as much after a 60 ms ``time.sleep`` — the machine
+    waking up, not the engines. The first run of each pair is kept apart (:attr:`Timings.first_rate`) and
+    reported beside the goals, so the two methods can be compared.
+    """
+
+    BACK_TO_BACK = 2
 
     def __init__(self, R: int, siconos_python: str | None, say):
         self.R, self.python, self.say = R, siconos_python, say
@@ -240,19 +261,21 @@ class Bench:
         results, runs, failed = {}, {}, {}
         for _ in range(self.R):
             for key, (_, thunk) in ours.items():
-                wall, res = timed(thunk)
-                rows[key].add(wall, res.n_steps)
+                for i in range(self.BACK_TO_BACK):
+                    wall, res = timed(thunk)
+                    rows[key].add(wall, res.n_steps, first=i == 0)
                 results[key] = res
             for key, (_, script, options, steps) in siconos.items():
                 if key in failed or self.python is None:
                     continue
                 try:
-                    out = run_siconos(self.python, script, options, steps)
+                    out = run_siconos(self.python, script, options | {"repeats": self.BACK_TO_BACK}, steps)
                 except (RuntimeError, subprocess.TimeoutExpired, ValueError) as exc:
                     failed[key] = str(exc)
                     self.say(f"(Siconos {key} failed: {exc})")
                     continue
-                rows[key].add((out["walls"][0], out["cpus"][0]), out["steps"])
+                for i, wall_cpu in enumerate(zip(out["walls"], out["cpus"])):
+                    rows[key].add(wall_cpu, out["steps"], first=i == 0)
                 runs.setdefault(key, out)
         return rows, results, runs
 
@@ -454,9 +477,11 @@ def main(argv=None):  # noqa: C901 - one linear report
                 if have_siconos else f"not found, skipped ({sic_info})")
     say(f"- Siconos: {sic_line}; BLAS threads: "
         f"{args.siconos_blas_threads if args.siconos_blas_threads else 'default'}")
-    say(f"- repeats: {R}, interleaved ours/Siconos round by round; ratios from the best run (wall clock), medians "
-        "shown; CPU columns: process CPU time (less sensitive to other users of the machine). Ours: the whole "
-        "`simulate()` call; Siconos: its step loop only.")
+    say(f"- repeats: {R} rounds, interleaved ours/Siconos round by round, each side {Bench.BACK_TO_BACK} runs back to "
+        "back in a round (ours: `simulate()` calls; Siconos: model builds and loops in one process); ratios from "
+        "the best run (wall clock), medians shown; the goals' table also gives the ratio of the best first runs "
+        "of the pairs (one run per round, as before 2026-12-18); CPU columns: process CPU time (less sensitive to "
+        "other users of the machine). Ours: the whole `simulate()` call; Siconos: its step loop only.")
     say()
 
     # ================= Watt
@@ -730,14 +755,15 @@ def main(argv=None):  # noqa: C901 - one linear report
     say("## Summary against the issue's goals")
     say()
     say("| problem | configuration | steps | ours steps/s | Siconos steps/s | × Siconos (wall) | × Siconos (CPU) "
-        "| goal | met |")
-    say("|---|---|---:|---:|---:|---:|---:|---:|---|")
+        "| × Siconos (first of each pair) | goal | met |")
+    say("|---|---|---:|---:|---:|---:|---:|---:|---:|---|")
     for prob, cfg, ours_t, sic_t, goal in summary:
         rr = ratio(ours_t, sic_t)
         met = "—" if goal is None or not math.isfinite(rr) else ("yes" if rr >= goal else "**no**")
+        first = ours_t.first_rate / sic_t.first_rate if sic_t and sic_t.ok else math.nan
         say(f"| {prob} | {cfg} | {ours_t.steps:,} | {fmt_rate(ours_t.rate)} | "
             f"{fmt_rate(sic_t.rate) if sic_t else '—'} | {fmt_ratio(rr)} | {fmt_ratio(ratio(ours_t, sic_t, True))} | "
-            f"{'≥ %g×' % goal if goal else '—'} | {met} |")
+            f"{fmt_ratio(first)} | {'≥ %g×' % goal if goal else '—'} | {met} |")
     say()
     say("| problem | comparison | max abs Δx | max abs Δλ | goal | met |")
     say("|---|---|---:|---:|---:|---|")
