@@ -64,8 +64,8 @@ from ..events import EventLog, crossed, evaluate, locate, normalise_events, valu
 from ..onestep import DEFAULT_TOL
 from ..results import RunStatus, SimulationResult
 from ..systems import is_numba_function
+from . import blocks, kernels, stepping
 from . import compiled as core
-from . import kernels, stepping
 from .lowlevel import fill
 
 NEWTON_MODES = ("full", "once")
@@ -179,7 +179,9 @@ class Recorder:
     for eight separate arrays below that size. Measured on the Watt governor, 300 000 steps all
     kept: 4 300-5 000 page faults and 86-137 ns/step with separate arrays, 1 000-2 000 faults on
     the first two calls (0 once the allocator reuses a freed record) and 35-80 ns/step with one. The price: a field a
-    caller keeps holds the whole block (``nbytes``) alive.
+    caller keeps holds the whole block (``nbytes``) alive. A block of 1 MiB or more comes from
+    :func:`.blocks.take`, which hands out a finished run's block again once no result uses it: whether
+    malloc reused a freed record or gave it back to the system changed from call to call.
     """
 
     #: (name, dtype, width): width ``"n"`` or ``"m"`` is per state or per law component.
@@ -216,7 +218,7 @@ class Recorder:
 
     def __init__(self, idx: np.ndarray, n: int, m: int):
         layout, size = self._layout(idx.size, n, m)
-        block = np.empty(-(-size // 8), dtype=np.float64)
+        block = blocks.take(-(-size // 8))  # a long record: memory a previous, finished run has mapped
         for name, dtype, shape, offset, _ in layout:
             setattr(self, name, np.ndarray(shape, dtype, block, offset))
         # Only the rows before ``pos`` are ever read (both loops write them in order): no fill needed.
