@@ -71,3 +71,12 @@ def test_long_runs_in_a_row_never_share_a_live_result_memory():
     np.testing.assert_array_equal(r2.x, second)
     for name in ("t", "lam", "y", "mode", "residual", "iterations", "newton_iterations", "ambiguous"):
         assert owner(getattr(r3, name)) is owner(r3.x)
+
+
+def test_a_record_too_large_to_pool_releases_the_free_blocks():
+    kept = blocks.take(WORDS)
+    blocks.take(WORDS + 1)  # dropped at once: free
+    assert blocks.pooled_bytes() == (kept.nbytes, 8 * (WORDS + 1))
+    grid = ns.methods.timestepping.Grid.build((0.0, 1.0), 1e-6)  # 10^6 kept steps of n = 3: ~80 MB, not pooled
+    ns.methods.timestepping.Recorder.check_fits(grid, 1, None, 3, 1)
+    assert blocks.pooled_bytes() == (kept.nbytes, 0)  # the block in use stays

@@ -84,6 +84,12 @@ def pooled_bytes() -> tuple[int, int]:
         return sum(b.nbytes for b in _POOL) - free, free
 
 
+def release_free() -> None:
+    """Drop the pooled blocks no array uses (before a record too large to pool: its memory counts)."""
+    with _LOCK:
+        _POOL[:] = [_POOL[i] for i in range(len(_POOL)) if not _is_free(i)]
+
+
 def clear() -> None:
     """Drop the pool's blocks: their memory goes back as soon as no array uses it."""
     with _LOCK:

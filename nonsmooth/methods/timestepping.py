@@ -213,7 +213,10 @@ class Recorder:
     def check_fits(cls, grid: Grid, save_every: int, t_eval, n: int, m: int) -> None:
         """Refuse, before anything is allocated, a run whose kept steps would not fit in memory."""
         S = 2 * np.size(t_eval) if t_eval is not None else grid.n_steps // max(int(save_every), 1) + 2
-        fits_in_memory(cls.nbytes(S, n, m), f"keeping {S} steps of n = {n} states",
+        nbytes = cls.nbytes(S, n, m)
+        if nbytes > blocks.MAX_BYTES:  # not pooled: the pool's free blocks would take memory this record needs
+            blocks.release_free()
+        fits_in_memory(nbytes, f"keeping {S} steps of n = {n} states",
                        "keep fewer: save_every=k (every k-th step), or t_eval=times (the command line's --save-every)")
 
     def __init__(self, idx: np.ndarray, n: int, m: int):
