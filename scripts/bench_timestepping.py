@@ -456,7 +456,7 @@ def main(argv=None):  # noqa: C901 - one linear report
     lines: list[str] = []
     say = lambda s="": (lines.append(s), print(s, flush=True))  # noqa: E731
     summary: list[tuple] = []  # (problem, config, ours Timings, Siconos Timings, goal)
-    accuracy: list[tuple] = []  # (problem, comparison, x diff, λ diff, tolerance)
+    accuracy: list[tuple] = []  # (problem, comparison, x diff, λ diff, tolerance[, judged on x only])
 
     have_siconos, sic_info = (False, "--no-siconos") if args.no_siconos else siconos_available(args.siconos_python)
     bench = Bench(R, args.siconos_python if have_siconos else None, say)
@@ -721,7 +721,10 @@ def main(argv=None):  # noqa: C901 - one linear report
         if "np" in res:
             ex, el = max_diff(res["c"].x, res["np"].x), max_diff(res["c"].lam, res["np"].lam)
             say(f"| ours compiled vs ours numpy loop, every step | {fmt_err(ex)} | {fmt_err(el)} |")
-            accuracy.append(("Rectifier", f"compiled vs numpy, every step, T = {Tr:g}", ex, el, TOL_NUMPY))
+            # its step problem is not a P-matrix: where λ forms a continuum (x unique) the compiled loop takes
+            # Lemke's vertex (Siconos' too) and the numpy loop the minimum-norm point, so λ is not compared
+            accuracy.append(("Rectifier", f"compiled vs numpy, every step, T = {Tr:g} (x; λ is a continuum at "
+                             "some steps, each loop takes another point of it)", ex, el, TOL_NUMPY, True))
         ex, el = max_diff(res["c"].x, res["nb"].x), max_diff(res["c"].lam, res["nb"].lam)
         say(f"| ours, numba e(t) vs Python e(t), every step | {fmt_err(ex)} | {fmt_err(el)} |")
         accuracy.append(("Rectifier", f"numba vs Python e(t), every step, T = {Tr:g}", ex, el, TOL_NUMPY))
@@ -767,9 +770,9 @@ def main(argv=None):  # noqa: C901 - one linear report
     say()
     say("| problem | comparison | max abs Δx | max abs Δλ | goal | met |")
     say("|---|---|---:|---:|---:|---|")
-    for prob, what, ex, el, tol in accuracy:
-        met = "yes" if max(ex, el) <= tol else "**no**"
-        say(f"| {prob} | {what} | {fmt_err(ex)} | {fmt_err(el)} | ≤ {tol:g} | {met} |")
+    for prob, what, ex, el, tol, *x_only in accuracy:
+        met = "yes" if (ex if x_only else max(ex, el)) <= tol else "**no**"
+        say(f"| {prob} | {what} | {fmt_err(ex)} | {fmt_err(el)} | {'x ' if x_only else ''}≤ {tol:g} | {met} |")
     for hd, (c_t, np_t) in numpy_drill.items():
         say()
         say(f"Drill h = {hd:g}: compiled {fmt_rate(c_t.rate)} steps/s vs numpy loop {fmt_rate(np_t.rate)} steps/s "
