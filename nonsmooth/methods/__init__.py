@@ -12,15 +12,15 @@ import numpy as np
 
 from .._validate import as_vector, check_t_span
 from ..errors import ProblemError
-from ..results import RunStatus
+from ..events import normalise_events
+from ..registry import Problem
+from ..results import RunStatus, _NotPlain, _plain
 
 METHODS = ("timestepping", "event", "regularized")
 
 
 def _unpack(system_or_problem, x0, t_span):
     """``(system, x0, t_span, problem)``; ``problem`` is None for a bare system."""
-    from ..registry import Problem
-
     if isinstance(system_or_problem, Problem):
         p = system_or_problem
         return p.system, (p.x0 if x0 is None else x0), (p.t_span if t_span is None else t_span), p
@@ -85,8 +85,7 @@ def simulate(system, x0=None, t_span=None, *, method: str = "timestepping", **op
     t_span = check_t_span(t_span)
     if method not in METHODS:
         raise ProblemError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
-    module = importlib.import_module(f".{_MODULES[method]}", __package__)
-    target = getattr(module, f"simulate_{_MODULES[method]}")
+    target = _entry_point(method)
     if problem is not None and method == "timestepping":
         options = {**problem.settings, **options}  # the problem's recommended settings, the caller's win
     _check_options(method, target, options)
@@ -103,6 +102,20 @@ def simulate(system, x0=None, t_span=None, *, method: str = "timestepping", **op
 
 
 _MODULES = {"timestepping": "timestepping", "event": "event", "regularized": "regularized"}
+
+
+@functools.lru_cache(maxsize=None)
+def _entry_point(method: str):
+    """``simulate_<method>`` of the method's module, imported on first use (scipy's integrators load with it)."""
+    module = importlib.import_module(f".{_MODULES[method]}", __package__)
+    return getattr(module, f"simulate_{_MODULES[method]}")
+
+
+@functools.lru_cache(maxsize=None)
+def _version() -> str:
+    from .. import __version__  # the package's, defined after it imports this module
+
+    return __version__
 
 
 @functools.lru_cache(maxsize=None)
@@ -133,8 +146,6 @@ def _check_options(method: str, target, options: dict) -> None:
 
 def _option_value(value):
     """An option in JSON types; a backend object by its name, another object by its ``repr``."""
-    from ..results import _NotPlain, _plain
-
     try:
         return _plain(value)
     except _NotPlain:
@@ -179,9 +190,6 @@ def run_metadata(method: str, target, options: dict, system, x0, t_span, problem
     **meta["problem"]["params"]), meta["x0"], meta["t_span"], method=meta["method"],
     **meta["options"])``.
     """
-    from .. import __version__
-    from ..events import normalise_events
-
     used = {}
     for name, default, recorded in _recorded_defaults(target):
         if name in options:
@@ -200,7 +208,7 @@ def run_metadata(method: str, target, options: dict, system, x0, t_span, problem
     outputs = tuple(getattr(problem, "output_names", ()) or ()) if problem is not None else ()
     args = getattr(system, "args", None)
     return {
-        "nonsmooth_version": __version__,
+        "nonsmooth_version": _version(),
         "method": method,
         "options": used,
         "problem": None if problem is None else {"name": problem.name,
