@@ -61,9 +61,10 @@ from .._validate import fits_in_memory, positive, positive_int, unit_interval
 from ..backends import get_backend
 from ..errors import ProblemError, SolverError
 from ..events import EventLog, crossed, evaluate, locate, normalise_events, value_of
-from ..onestep import DEFAULT_TOL
+from ..laws import Relay
+from ..onestep import DEFAULT_TOL, is_p_matrix, is_psd
 from ..results import RunStatus, SimulationResult
-from ..systems import is_numba_function
+from ..systems import LinearSystem, NonlinearSystem, is_numba_function
 from . import blocks, kernels, stepping
 from . import compiled as core
 from .lowlevel import fill
@@ -342,8 +343,6 @@ def _model_functions(system) -> dict:
 
 def _numba_bounds(law) -> dict | None:
     """A Relay's time-dependent bounds when both are numba functions (or one is constant)."""
-    from ..laws import Relay
-
     if not (isinstance(law, Relay) and law.is_time_dependent):
         return None
     bounds = {}
@@ -373,8 +372,6 @@ def _constant_bound(value: float):
 
 def compiled_support(system, m: int, monotone: bool) -> tuple[bool, str]:
     """Whether the compiled loop can run ``system`` (and why not)."""
-    from ..systems import LinearSystem, NonlinearSystem
-
     if not isinstance(system, (LinearSystem, NonlinearSystem)):
         return False, f"{type(system).__name__} has no compiled loop (LinearSystem and NonlinearSystem do)"
     if m > 1 and not monotone:
@@ -549,8 +546,6 @@ def lti_uniqueness(system, grid: Grid, theta: float, m: int, sign=None) -> tuple
     the reason is returned.
     ``sign``: the law's signs when the caller has them (else read from the law at ``t0``).
     """
-    from ..onestep import is_p_matrix, is_psd
-
     sign = np.asarray(system.law_arrays(m, grid.t0).sign if sign is None else sign, dtype=float)
 
     def verdict():
