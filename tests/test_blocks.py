@@ -80,3 +80,19 @@ def test_a_record_too_large_to_pool_releases_the_free_blocks():
     grid = ns.methods.timestepping.Grid.build((0.0, 1.0), 1e-6)  # 10^6 kept steps of n = 3: ~80 MB, not pooled
     ns.methods.timestepping.Recorder.check_fits(grid, 1, None, 3, 1)
     assert blocks.pooled_bytes() == (kept.nbytes, 0)  # the block in use stays
+
+
+def test_runs_on_threads_each_get_their_own_block():
+    """Threads running simulate at once: every live result has its own memory and its own (correct) values."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    p = ns.get_problem("watt", t_span=(0.0, 2.0))
+    starts = [p.x0 + 0.05 * k for k in range(6)]
+    expected = [ns.simulate(p, x0=x0, h=1e-4).x[-1].copy() for x0 in starts]
+    with ThreadPoolExecutor(max_workers=3) as pool:
+        results = list(pool.map(lambda x0: ns.simulate(p, x0=x0, h=1e-4), starts * 2))
+    owners = [owner(r.x) for r in results]
+    assert len({id(o) for o in owners}) == len(results)
+    assert not any(np.shares_memory(a, b) for i, a in enumerate(owners) for b in owners[i + 1:])
+    for k, r in enumerate(results):
+        np.testing.assert_array_equal(r.x[-1], expected[k % len(starts)])
