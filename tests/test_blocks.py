@@ -6,6 +6,9 @@ import pytest
 import nonsmooth as ns
 from nonsmooth.methods import blocks
 
+pytestmark = pytest.mark.skipif(not blocks._COUNTED, reason="no reference counts to trust here (no GIL or no "
+                                                            "sys.getrefcount): records are plain allocations")
+
 
 @pytest.fixture(autouse=True)
 def empty_pool():

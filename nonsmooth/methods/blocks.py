@@ -34,13 +34,23 @@ MAX_BLOCKS = 32
 
 _POOL: list[np.ndarray] = []  # the least recently taken first
 _LOCK = threading.Lock()
-#: Reference counts tell when a block is free; an interpreter without them gets plain allocations.
-_COUNTED = hasattr(sys, "getrefcount")
+
+
+def _count(seq: list, i: int) -> int:
+    """``sys.getrefcount`` of ``seq[i]``: the list's reference, the others, and however the call counts its argument."""
+    return sys.getrefcount(seq[i])
+
+
+#: Reference counts tell when a block is free. What a list's only reference reads as, measured the way
+#: :func:`_is_free` measures (interpreters differ in whether the argument itself is counted). Without
+#: reference counts, or with the GIL off (counts split between threads), records are plain allocations.
+_FREE_COUNT = _count([np.empty(1)], 0) if hasattr(sys, "getrefcount") else None
+_COUNTED = _FREE_COUNT is not None and getattr(sys, "_is_gil_enabled", lambda: True)()
 
 
 def _is_free(i: int) -> bool:
     """Whether the pool holds the only reference to its block ``i`` (numpy's views refer to the owner)."""
-    return sys.getrefcount(_POOL[i]) == 2  # the list's reference and getrefcount's argument
+    return _count(_POOL, i) == _FREE_COUNT
 
 
 def take(words: int) -> np.ndarray:
