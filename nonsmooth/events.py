@@ -30,6 +30,7 @@ from typing import Callable
 import numpy as np
 
 from .errors import ProblemError
+from .systems import check_indices
 
 
 @dataclass(frozen=True)
@@ -112,10 +113,17 @@ def value_of(spec: EventSpec, t: float, x: np.ndarray, args=None, where: str = "
 
 
 def evaluate(spec: EventSpec, t: float, x: np.ndarray, args=None) -> float:
-    """``g(t, x[, p])`` as a finite float; a clear error naming the event otherwise."""
+    """``g(t, x[, p])`` at a run's start as a finite float; a clear error naming the event otherwise.
+
+    A numba event function is also run once as Python (:func:`~nonsmooth.systems.check_indices`): compiled,
+    an index past ``x`` or ``p`` would read other memory instead of failing.
+    """
     value = value_of(spec, t, x, args)
     if not math.isfinite(value):
         raise ProblemError(f"{spec.name} returned {value} at t = {t:.6g} (an event function must be finite)")
+    labels = "t, x" if args is None else "t, x, p"
+    check_indices(spec.fn, f"the event function {spec.name}, called as ({labels}),", labels,
+                  (t, x) if args is None else (t, x, args))
     return value
 
 

@@ -116,6 +116,10 @@ class Law:
         """The law with time-dependent bounds evaluated at ``t`` (callables get ``args`` when given)."""
         return self
 
+    def bound_functions(self) -> tuple[tuple[str, Callable], ...]:
+        """The law's callable bounds as ``(name, function)`` pairs (none for a law without time-dependent bounds)."""
+        return ()
+
     def arrays(self, m: int, t: float = 0.0, args=None) -> LawArrays:
         """Normal form for ``m`` components at time ``t`` (callable bounds get ``args`` when given).
 
@@ -198,6 +202,9 @@ class Relay(Law):
     @property
     def is_time_dependent(self) -> bool:
         return callable(self.lb) or callable(self.ub)
+
+    def bound_functions(self) -> tuple[tuple[str, Callable], ...]:
+        return tuple((name, fn) for name, fn in (("lb", self.lb), ("ub", self.ub)) if callable(fn))
 
     def at(self, t: float, args=None) -> "Relay":
         if not self.is_time_dependent:
@@ -355,6 +362,9 @@ class Stack(Law):
 
     def at(self, t: float, args=None) -> "Stack":
         return Stack(tuple(law.at(t, args) for law in self.laws)) if self.is_time_dependent else self
+
+    def bound_functions(self) -> tuple[tuple[str, Callable], ...]:
+        return tuple(pair for law in self.laws for pair in law.bound_functions())
 
     def _arrays(self, m: int, t: float, args) -> LawArrays:
         self._check_size(m)

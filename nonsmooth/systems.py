@@ -22,6 +22,7 @@ Every system offers the same evaluation interface to the methods:
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
@@ -68,6 +69,51 @@ def is_numba_function(fn) -> bool:
     from numba.core.registry import CPUDispatcher
 
     return isinstance(fn, CPUDispatcher)
+
+
+def check_indices(fn, what: str, labels: str, call_args: tuple) -> None:
+    """For a numba function: its Python source run once on ``call_args``; an ``IndexError`` there is refused.
+
+    Compiled code does not check indices: a model that reads ``p[k]`` past the end of ``args`` (or ``x[i]``
+    past the states) reads whatever memory follows and returns numbers — a silent wrong answer. Its Python
+    source (``fn.py_func``) raises where it reads outside, so the mistake is named before any step.
+    ``what`` names the function in the error (``"f(t, x, p)"``), ``labels`` its arguments (``"t, x, p"``,
+    ``"t, p"``: ``t`` first). Only the function's own indexing is checked (numba functions it calls run
+    compiled), and a source that does not run as Python (numba-only constructs) is left to the compiled
+    call, which has succeeded already.
+    """
+    if not is_numba_function(fn):
+        return
+    try:
+        fn.py_func(*call_args)
+    except IndexError as exc:
+        names = labels.split(", ")
+        sizes = ", ".join(f"{nm} of length {np.size(arg)}" for nm, arg in zip(names[1:], call_args[1:]))
+        hint = "; is args the parameter vector it expects?" if "p" in names else ""
+        raise ProblemError(f"{what} reads outside its arguments at t = {float(call_args[0]):.6g} "
+                           f"({sizes}): IndexError: {exc}. Compiled code does not check indices and would read "
+                           f"other memory{hint}") from None
+    except Exception:  # numba-only constructs need not run as Python; the compiled call has run
+        return
+
+
+#: Systems whose numba functions passed :func:`check_indices`, with the numbers of states checked.
+_READS_CHECKED: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def _check_reads(system, n: int, calls) -> None:
+    """:func:`check_indices` for each ``(name, labels, fn, call_args)`` of ``calls()``, once per system and ``n``."""
+    done = _READS_CHECKED.setdefault(system, set())
+    if n not in done:
+        for name, labels, fn, call_args in calls():
+            check_indices(fn, f"{name}({labels})", labels, call_args)
+        done.add(n)
+
+
+def _bound_calls(law, args) -> list:
+    """The law's callable bounds as :func:`_check_reads` takes them, called at ``t = 0``."""
+    p = () if args is None else (args,)
+    return [(name, "t, p" if p else "t", fn, (0.0,) + p) for name, fn in law.bound_functions()]
 
 
 @dataclass(frozen=True, eq=False)
@@ -197,7 +243,16 @@ class LinearSystem:
         """(n, m), checking that ``x0`` has length n."""
         if x0.shape != (self.n,):
             raise ProblemError(f"x0 must have length n = {self.n}, got shape {x0.shape}")
+        if self.law.is_time_dependent or self.has_timed_inputs:  # numba functions among them read in bounds
+            _check_reads(self, self.n, self._numba_calls)
         return self.n, self.m
+
+    def _numba_calls(self) -> list:
+        """The callables as :func:`check_indices` calls them: the law's bounds and the inputs, at ``t = 0``."""
+        p = () if self.args is None else (self.args,)
+        inputs = [(name, "t, p" if p else "t", fn, (0.0,) + p) for name, fn in (("a", self.a), ("e", self.e))
+                  if callable(fn)]
+        return _bound_calls(self.law, self.args) + inputs
 
     def f_at(self, t, x):
         return self.A @ x + self.input_a(t)
@@ -312,7 +367,8 @@ class NonlinearSystem:
         n = x0.size
         fx = np.asarray(self._call("f", self.f, 0.0, x0), dtype=float)
         if fx.shape != (n,):
-            raise ProblemError(f"f(t, x) must return shape ({n},) for x of length {n}, got {fx.shape}")
+            sig = "(t, x, p)" if self.args is not None else "(t, x)"
+            raise ProblemError(f"f{sig} must return shape ({n},) for x of length {n}, got {fx.shape}")
         gx = np.atleast_1d(np.asarray(self._call("g", self.g, 0.0, x0), dtype=float))
         m = gx.size
         Gx = self.G_at(0.0, x0)
@@ -321,7 +377,16 @@ class NonlinearSystem:
         if self.D is not None and self.D.shape != (m, m):
             raise ProblemError(f"D must have shape ({m}, {m}), got {self.D.shape}")
         self.law._check_size(m)
+        _check_reads(self, n, lambda: self._numba_calls(x0))  # numba functions read in bounds
         return n, m
+
+    def _numba_calls(self, x0) -> list:
+        """The callables as :func:`check_indices` calls them (the model's at ``(0, x0)``, bounds at ``t = 0``)."""
+        p = () if self.args is None else (self.args,)
+        model = [(name, "t, x, p" if p else "t, x", fn, (0.0, x0) + p) for name, fn in
+                 (("f", self.f), ("g", self.g), ("G", self.G), ("jac_f", self.jac_f), ("jac_g", self.jac_g))
+                 if callable(fn)]
+        return model + _bound_calls(self.law, self.args)
 
     def _call(self, name: str, fn: Callable, t, x):
         """``fn(t, x[, p])``; an exception inside it names the function and the time."""

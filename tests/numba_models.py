@@ -179,3 +179,15 @@ def f_coupled(t, x, p):
 @numba.njit(cache=True)
 def g_velocities(t, x, p):
     return (x[1], x[3])
+
+
+@numba.njit(cache=True)
+def e_offset(t, p):
+    """An LTI input ``e(t) = p[1] sin t`` (reads ``p[1]``: with ``args`` of length 1 it reads past them)."""
+    return p[1] * np.sin(t)
+
+
+@numba.njit(cache=True)
+def event_level(t, x, p):
+    """An event ``x1 − p[3]`` (reads ``p[3]``: past the oscillator's three parameters)."""
+    return x[0] - p[3]

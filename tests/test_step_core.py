@@ -248,7 +248,7 @@ def test_compiled_true_refuses_what_it_cannot_honour():
 
 
 def test_bad_model_functions_are_named_before_the_run():
-    with pytest.raises(ns.ProblemError, match=r"f\(t, x\) must return shape \(2,\)"):
+    with pytest.raises(ns.ProblemError, match=r"f\(t, x, p\) must return shape \(2,\)"):
         ns.simulate(ns.NonlinearSystem(numba_models.f_wrong_shape, [[0.0], [-1.0]], numba_models.g, ns.Sign(),
                                        args=[1.0, 0.1, 0.3]), [1.0, 0.0], (0.0, 1.0), h=1e-2)
     with pytest.raises(ns.ProblemError, match=r"^f\(t, x\)"):  # takes p, but the system has no args
@@ -257,6 +257,29 @@ def test_bad_model_functions_are_named_before_the_run():
     with pytest.raises(ns.ProblemError, match=r"^f\(t, x, p\)"):
         ns.simulate(ns.NonlinearSystem(numba_models.f_no_args, [[0.0], [-1.0]], numba_models.g_no_args, ns.Sign(),
                                        args=[1.0]), [1.0, 0.0], (0.0, 1.0), h=1e-2)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_args_too_short_for_a_numba_function_are_named_before_the_run(compiled):
+    # compiled code does not check indices: without the check these runs read past p and report success
+    with pytest.raises(ns.ProblemError, match=r"^f\(t, x, p\) reads outside .*p of length 1.*index 1"):
+        ns.simulate(friction_oscillator(p=[1.0]), [1.0, 0.0], (0.0, 0.1), h=1e-2, compiled=compiled)
+    with pytest.raises(ns.ProblemError, match=r"^lb\(t, p\) reads outside .*p of length 2"):
+        ns.simulate(friction_oscillator(p=[1.0, 0.1]), [1.0, 0.0], (0.0, 0.1), h=1e-2, compiled=compiled)
+    lti = ns.LinearSystem([[0.0, 1.0], [-1.0, -0.1]], [[0.0], [-1.0]], [[0.0, 1.0]], ns.Sign(),
+                          e=numba_models.e_offset, args=[0.5])
+    with pytest.raises(ns.ProblemError, match=r"^e\(t, p\) reads outside .*p of length 1"):
+        ns.simulate(lti, [1.0, 0.0], (0.0, 0.1), h=1e-2, compiled=compiled)
+    ok = friction_oscillator()
+    event = r"^the event function .*event_level.*\(t, x, p\).* reads outside .*p of length 3"
+    with pytest.raises(ns.ProblemError, match=event):
+        ns.simulate(ok, [1.0, 0.0], (0.0, 0.1), h=1e-2, events=[numba_models.event_level], compiled=compiled)
+    assert ns.simulate(lti.with_args([0.5, 0.2]), [1.0, 0.0], (0.0, 0.1), h=1e-2, compiled=compiled).success
+
+
+def test_a_batch_with_parameter_rows_too_short_is_refused():
+    with pytest.raises(ns.ProblemError, match=r"^f\(t, x, p\) reads outside"):
+        ns.simulate_batch(friction_oscillator(p=[1.0]), [1.0, 0.0], (0.0, 0.1), h=1e-2, params=[[1.0], [2.0]])
 
 
 def test_a_model_is_checked_once_per_system_and_a_failed_check_every_time(monkeypatch):
