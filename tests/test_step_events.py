@@ -242,6 +242,9 @@ def test_stepper_on_the_drill_with_new_parameters_between_steps():
         stepper.advance_to(0.5)
     with pytest.raises(ns.ProblemError, match="h must be a positive"):
         ns.Stepper(drill.system, drill.x0, h=0.0)
+    with pytest.raises(ns.ProblemError, match=r"args must keep the length .* \(6\), got 5"):
+        stepper.args = other[:5]  # the drill's functions read p[5] (τ): compiled, past the end
+    assert stepper.args.size == 6
 
 
 @pytest.mark.parametrize("newton", ["full", "once"])

@@ -157,7 +157,14 @@ class Stepper:
 
     @args.setter
     def args(self, value) -> None:
-        self._system = self._system.with_args(value)
+        system = self._system.with_args(value)
+        old = self._system.args
+        if old is not None and (system.args is None or system.args.size != old.size):
+            # the model's functions read p by index; checked once for the first args (dimensions), compiled
+            # code would read past a shorter vector unchecked
+            raise ProblemError(f"args must keep the length of the system's parameter vector ({old.size}), got "
+                               f"{'None' if system.args is None else system.args.size}")
+        self._system = system
         self._providers.clear()
 
     @property
