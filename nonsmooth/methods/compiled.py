@@ -990,8 +990,10 @@ _SPECIALISED: dict = {}
 #: :data:`BY_OBJECT_KEPT` entries (the oldest dropped: plain Python event functions are compiled anew per run).
 _BY_OBJECT: dict = {}
 BY_OBJECT_KEPT = 256
-#: Providers inlined into the loop (numba IR inlining lets it drop the per-call reference counting).
-_INLINE = ("BEGIN", "LINEARISE", "OUTPUT", "DEFECT_HOLDS")
+#: Providers inlined into the loop (numba IR inlining lets it drop the per-call reference counting), and the
+#: one-line wrappers of the model's functions: compiled on their own, each cost a compile and a finalised library
+#: (the drill's first compile 11.7 → 11.2 s on average over five alternations; its step unchanged, 73–74 ns).
+_INLINE = ("BEGIN", "LINEARISE", "OUTPUT", "DEFECT_HOLDS", "F", "GOUT", "GMAT", "JAC_F", "JAC_G")
 #: Seconds spent specialising (compiling, or loading from numba's cache) in this process.
 compile_time = 0.0
 
