@@ -121,9 +121,7 @@ def evaluate(spec: EventSpec, t: float, x: np.ndarray, args=None) -> float:
     value = value_of(spec, t, x, args)
     if not math.isfinite(value):
         raise ProblemError(f"{spec.name} returned {value} at t = {t:.6g} (an event function must be finite)")
-    labels = "t, x" if args is None else "t, x, p"
-    check_indices(spec.fn, f"the event function {spec.name}, called as ({labels}),", labels,
-                  (t, x) if args is None else (t, x, args))
+    check_indices(spec.fn, f"the event function {spec.name}: g", t, x, args)
     return value
 
 

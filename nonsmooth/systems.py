@@ -71,28 +71,32 @@ def is_numba_function(fn) -> bool:
     return isinstance(fn, CPUDispatcher)
 
 
-def check_indices(fn, what: str, labels: str, call_args: tuple) -> None:
-    """For a numba function: its Python source run once on ``call_args``; an ``IndexError`` there is refused.
+def call_signature(with_x: bool, args) -> str:
+    """How a system's callable is called: ``"(t, x, p)"``, ``"(t, x)"``, ``"(t, p)"`` or ``"(t)"``."""
+    return "(" + ", ".join(["t"] + ["x"] * with_x + ["p"] * (args is not None)) + ")"
+
+
+def check_indices(fn, name: str, t, x=None, args=None) -> None:
+    """For a numba function: its Python source run once as ``fn(t[, x][, p])``; an ``IndexError`` is refused.
 
     Compiled code does not check indices: a model that reads ``p[k]`` past the end of ``args`` (or ``x[i]``
     past the states) reads whatever memory follows and returns numbers — a silent wrong answer. Its Python
-    source (``fn.py_func``) raises where it reads outside, so the mistake is named before any step.
-    ``what`` names the function in the error (``"f(t, x, p)"``), ``labels`` its arguments (``"t, x, p"``,
-    ``"t, p"``: ``t`` first). Only the function's own indexing is checked (numba functions it calls run
-    compiled), and a source that does not run as Python (numba-only constructs) is left to the compiled
-    call, which has succeeded already.
+    source (``fn.py_func``) raises where it reads outside, so the mistake is named (``name`` and the call's
+    signature, the arguments' lengths, ``t``) before any step. Only the function's own indexing is checked
+    (numba functions it calls run compiled), and a source that does not run as Python (numba-only
+    constructs) is left to the compiled call, which has succeeded already.
     """
     if not is_numba_function(fn):
         return
+    named = ([("x", x)] if x is not None else []) + ([("p", args)] if args is not None else [])
     try:
-        fn.py_func(*call_args)
+        fn.py_func(t, *(value for _, value in named))
     except IndexError as exc:
-        names = labels.split(", ")
-        sizes = ", ".join(f"{nm} of length {np.size(arg)}" for nm, arg in zip(names[1:], call_args[1:]))
-        hint = "; is args the parameter vector it expects?" if "p" in names else ""
-        raise ProblemError(f"{what} reads outside its arguments at t = {float(call_args[0]):.6g} "
-                           f"({sizes}): IndexError: {exc}. Compiled code does not check indices and would read "
-                           f"other memory{hint}") from None
+        sizes = ", ".join(f"{label} of length {np.size(value)}" for label, value in named)
+        hint = "; is args the parameter vector it expects?" if args is not None else ""
+        raise ProblemError(f"{name}{call_signature(x is not None, args)} reads outside its arguments at "
+                           f"t = {float(t):.6g} ({sizes}): IndexError: {exc}. Compiled code does not check "
+                           f"indices and would read other memory{hint}") from None
     except Exception:  # numba-only constructs need not run as Python; the compiled call has run
         return
 
@@ -102,18 +106,13 @@ _READS_CHECKED: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
 def _check_reads(system, n: int, calls) -> None:
-    """:func:`check_indices` for each ``(name, labels, fn, call_args)`` of ``calls()``, once per system and ``n``."""
-    done = _READS_CHECKED.setdefault(system, set())
-    if n not in done:
-        for name, labels, fn, call_args in calls():
-            check_indices(fn, f"{name}({labels})", labels, call_args)
-        done.add(n)
-
-
-def _bound_calls(law, args) -> list:
-    """The law's callable bounds as :func:`_check_reads` takes them, called at ``t = 0``."""
-    p = () if args is None else (args,)
-    return [(name, "t, p" if p else "t", fn, (0.0,) + p) for name, fn in law.bound_functions()]
+    """:func:`check_indices` at ``t = 0`` for each ``(name, fn, x)`` of ``calls()``, once per system and ``n``."""
+    done = _READS_CHECKED.get(system)
+    if done is not None and n in done:
+        return
+    for name, fn, x in calls():
+        check_indices(fn, name, 0.0, x, system.args)
+    _READS_CHECKED.setdefault(system, set()).add(n)
 
 
 @dataclass(frozen=True, eq=False)
@@ -207,7 +206,7 @@ class LinearSystem:
             try:
                 bad = input_tabulator(value, self.args is not None)(times, p, rows)
             except TypingError as exc:
-                sig = "(t)" if self.args is None else "(t, p)"
+                sig = call_signature(False, self.args)
                 detail = " ".join(line.strip() for line in str(exc).splitlines()[1:4] if line.strip())
                 raise ProblemError(f"the numba function {name}{sig} must take {sig} and return a number, an array "
                                    f"or a tuple of numbers; compiling its table failed: {detail}") from None
@@ -248,11 +247,9 @@ class LinearSystem:
         return self.n, self.m
 
     def _numba_calls(self) -> list:
-        """The callables as :func:`check_indices` calls them: the law's bounds and the inputs, at ``t = 0``."""
-        p = () if self.args is None else (self.args,)
-        inputs = [(name, "t, p" if p else "t", fn, (0.0,) + p) for name, fn in (("a", self.a), ("e", self.e))
-                  if callable(fn)]
-        return _bound_calls(self.law, self.args) + inputs
+        """``(name, fn, None)`` of the law's callable bounds and the callable inputs (:func:`_check_reads`)."""
+        inputs = [(name, fn) for name, fn in (("a", self.a), ("e", self.e)) if callable(fn)]
+        return [(name, fn, None) for name, fn in self.law.bound_functions() + tuple(inputs)]
 
     def f_at(self, t, x):
         return self.A @ x + self.input_a(t)
@@ -367,8 +364,8 @@ class NonlinearSystem:
         n = x0.size
         fx = np.asarray(self._call("f", self.f, 0.0, x0), dtype=float)
         if fx.shape != (n,):
-            sig = "(t, x, p)" if self.args is not None else "(t, x)"
-            raise ProblemError(f"f{sig} must return shape ({n},) for x of length {n}, got {fx.shape}")
+            raise ProblemError(f"f{call_signature(True, self.args)} must return shape ({n},) for x of length {n}, "
+                               f"got {fx.shape}")
         gx = np.atleast_1d(np.asarray(self._call("g", self.g, 0.0, x0), dtype=float))
         m = gx.size
         Gx = self.G_at(0.0, x0)
@@ -381,12 +378,11 @@ class NonlinearSystem:
         return n, m
 
     def _numba_calls(self, x0) -> list:
-        """The callables as :func:`check_indices` calls them (the model's at ``(0, x0)``, bounds at ``t = 0``)."""
-        p = () if self.args is None else (self.args,)
-        model = [(name, "t, x, p" if p else "t, x", fn, (0.0, x0) + p) for name, fn in
+        """``(name, fn, x)`` of the model's callables (at ``x0``) and the law's callable bounds (``_check_reads``)."""
+        model = [(name, fn, x0) for name, fn in
                  (("f", self.f), ("g", self.g), ("G", self.G), ("jac_f", self.jac_f), ("jac_g", self.jac_g))
                  if callable(fn)]
-        return model + _bound_calls(self.law, self.args)
+        return model + [(name, fn, None) for name, fn in self.law.bound_functions()]
 
     def _call(self, name: str, fn: Callable, t, x):
         """``fn(t, x[, p])``; an exception inside it names the function and the time."""
@@ -395,8 +391,8 @@ class NonlinearSystem:
         except ProblemError:
             raise
         except Exception as exc:
-            sig = "(t, x, p)" if self.args is not None else "(t, x)"
-            raise ProblemError(f"{name}{sig} raised {type(exc).__name__} at t = {float(t):.6g}: {exc}") from exc
+            raise ProblemError(f"{name}{call_signature(True, self.args)} raised {type(exc).__name__} at "
+                               f"t = {float(t):.6g}: {exc}") from exc
 
     def f_at(self, t, x) -> np.ndarray:
         return np.asarray(self._call("f", self.f, t, x), dtype=float)

@@ -64,7 +64,7 @@ from ..events import EventLog, crossed, evaluate, locate, normalise_events, valu
 from ..laws import Relay
 from ..onestep import DEFAULT_TOL, is_p_matrix, is_psd
 from ..results import RunStatus, SimulationResult
-from ..systems import LinearSystem, NonlinearSystem, is_numba_function
+from ..systems import LinearSystem, NonlinearSystem, call_signature, is_numba_function
 from . import blocks, kernels, stepping
 from . import compiled as core
 from .lowlevel import fill
@@ -675,8 +675,8 @@ def check_model(system, x0, t0):
         try:
             out = fn(t0, x0) if system.args is None else fn(t0, x0, system.args)
         except Exception as exc:
-            sig = "(t, x, p)" if system.args is not None else "(t, x)"
-            raise ProblemError(f"{name}{sig} cannot be called at t = {t0:g}, x = x0 for the compiled loop: "
+            raise ProblemError(f"{name}{call_signature(True, system.args)} cannot be called at t = {t0:g}, x = x0 "
+                               f"for the compiled loop: "
                                f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from exc
         kind = np.asarray(out).dtype.kind if isinstance(out, (np.ndarray, tuple)) else ""
         if kind not in ("f", "i", "u") or not fill(out, np.empty(want[name])):
