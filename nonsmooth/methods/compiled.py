@@ -61,6 +61,7 @@ import numpy as np
 from ..results import MODE_INTERIOR
 from ..systems import is_numba_function
 from . import kernels
+from .inlining import shared_scope_copies
 from .kernels import problem_size, residual_from, solve_box, solve_scalar
 from .lowlevel import borrowed, fill, fill_flat, stack_array
 
@@ -1158,7 +1159,8 @@ def warm_up(loop, *example) -> float:
     if loop.overloads:  # not loop.signatures: that property costs ≈ 70 µs a call (a tenth of a short run's)
         return 0.0
     t0 = time.perf_counter()
-    loop.compile(tuple(numba.typeof(a) for a in example))
+    with shared_scope_copies():
+        loop.compile(tuple(numba.typeof(a) for a in example))
     dt = time.perf_counter() - t0
     compile_time += dt
     return dt
