@@ -61,7 +61,7 @@ import numpy as np
 from ..results import MODE_INTERIOR
 from ..systems import is_numba_function
 from . import kernels
-from .inlining import shared_scope_copies
+from .compiling import loop_compile
 from .kernels import problem_size, residual_from, solve_box, solve_scalar
 from .lowlevel import borrowed, fill, fill_flat, stack_array
 
@@ -125,6 +125,11 @@ CHECK_ONCE = True
 SCALAR_STEP = False
 #: Whether the specialised loop has user events (a compile-time constant, as ``SCALAR_STEP``).
 HAS_EVENTS = False
+#: The level of LLVM's passes the loop is compiled at (:func:`~nonsmooth.methods.compiling.loop_compile`), ``None``:
+#: the process's (``NUMBA_OPT``, 3 by default). 1 for the ``m > 1`` LTI loop: the diode bridge's first compile
+#: 17.1 / 16.1 / 14.9 / 16.5 → 15.2 / 13.9 / 13.5 / 13.9 s and its step 127–137 → 124–126 ns (alternated); at 1
+#: the drill's compile and step are unchanged and the Watt step 10 % slower (docs/performance.md).
+LLVM_OPT = None
 
 
 # -- the skeleton ------------------------------------------------------------------------------------
@@ -1102,7 +1107,7 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
     g.update(fns)
     g.update(HAS_ARGS=has_args, CONSTANT_G=constant_G, LINEAR=kind != "nonlinear", SCALAR_STEP=scalar,
              HAS_EVENTS=len(events) > 0, N_FIXED=int(dims[0]), M_FIXED=int(dims[1]), M_FIXED_1=int(dims[1]) + 1,
-             CHECK_ONCE=check_once,
+             CHECK_ONCE=check_once, LLVM_OPT=1 if kind == "lti" else None,
              STACK_WORK=kind == "nonlinear" and 0 < min(dims) and max(dims) <= STACK_WORK_MAX,
              WORK_ARGUMENT=kind != "lti_scalar")
     if kind == "lti_scalar":
@@ -1154,12 +1159,16 @@ def _remember(by_object, slots: dict, spec) -> None:
 
 
 def warm_up(loop, *example) -> float:
-    """Compile (or load) ``loop`` for the example arguments' types; returns the seconds it took."""
+    """Compile (or load) ``loop`` for the example arguments' types; returns the seconds it took.
+
+    Compiled in :func:`~nonsmooth.methods.compiling.loop_compile`, at the LLVM level its specialisation chose
+    (:data:`LLVM_OPT`; ``None``: the process's).
+    """
     global compile_time
     if loop.overloads:  # not loop.signatures: that property costs ≈ 70 µs a call (a tenth of a short run's)
         return 0.0
     t0 = time.perf_counter()
-    with shared_scope_copies():
+    with loop_compile(opt=getattr(loop, "py_func", loop).__globals__.get("LLVM_OPT")):
         loop.compile(tuple(numba.typeof(a) for a in example))
     dt = time.perf_counter() - t0
     compile_time += dt

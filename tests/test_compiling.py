@@ -1,15 +1,15 @@
-"""The inliner's block copies with one scope copy per IR copy (nonsmooth.methods.inlining)."""
+"""How the loops are compiled (nonsmooth.methods.compiling): one scope copy per inlined IR copy, the LLVM level."""
 
 import copy
 
 import numba
 import numpy as np
 import pytest
-from numba.core import compiler, inline_closurecall
+from numba.core import compiler, config, inline_closurecall
 
-from nonsmooth.methods import inlining
+from nonsmooth.methods import compiling
 
-pytestmark = pytest.mark.skipif(not inlining.applies(), reason="this numba's inliner does not copy through `copy`")
+copies_blocks = pytest.mark.skipif(not compiling.applies(), reason="this numba's inliner does not copy through `copy`")
 
 
 def _branchy(x, n):
@@ -29,23 +29,29 @@ def _copy_blocks(the_ir):
     return {label: inline_closurecall.copy.deepcopy(block) for label, block in the_ir.blocks.items()}
 
 
-def test_the_copy_module_is_replaced_inside_the_context_only_and_nested_contexts_keep_it():
+@copies_blocks
+def test_the_copy_module_and_the_level_are_set_inside_the_context_only_and_nested_contexts_keep_them():
     assert inline_closurecall.copy is copy
-    with inlining.shared_scope_copies():
-        assert inline_closurecall.copy is inlining._COPY
-        with inlining.shared_scope_copies():
-            assert inline_closurecall.copy is inlining._COPY
-        assert inline_closurecall.copy is inlining._COPY  # the inner context left, the outer still open
-    assert inline_closurecall.copy is copy
-    assert inlining._STATE.scope is None and not inlining._STATE.blocks
+    level = config.OPT
+    with compiling.loop_compile(opt=1):
+        assert inline_closurecall.copy is compiling._COPY and config.OPT == 1
+        with compiling.loop_compile():
+            assert inline_closurecall.copy is compiling._COPY and config.OPT == 1  # None: the level as it is
+        assert inline_closurecall.copy is compiling._COPY  # the inner context left, the outer still open
+        with compiling.loop_compile(opt=2):
+            assert config.OPT == 2
+        assert config.OPT == 1
+    assert inline_closurecall.copy is copy and config.OPT == level and type(config.OPT) is type(level)
+    assert compiling._STATE.scope is None and not compiling._STATE.blocks
 
 
+@copies_blocks
 def test_the_blocks_of_one_copy_share_one_new_scope_and_the_next_copy_gets_its_own():
     the_ir = compiler.run_frontend(_branchy)
     assert len(the_ir.blocks) > 3
     original = the_ir.blocks[min(the_ir.blocks)].scope
     names = set(original.localvars._con)
-    with inlining.shared_scope_copies():
+    with compiling.loop_compile():
         first = _copy_blocks(the_ir)
         second = _copy_blocks(the_ir)  # the same IR again: a copy of its own, not the first's scope
         of_copy = _copy_blocks(_as_ir(the_ir, first))  # the copy copied (numba keeps one as the original)
@@ -79,9 +85,47 @@ def test_a_function_with_an_inlined_callee_compiles_to_the_same_results_in_the_c
         return callee(x, x.shape[0]) + callee(x[::-1], x.shape[0] - 1)
 
     fast = numba.njit(caller)
-    with inlining.shared_scope_copies():
+    with compiling.loop_compile():
         fast.compile((numba.float64[::1],))
     x = np.array([0.5, -3.0, 0.2, -0.5, 2.0, -1.5])
     expected = _branchy(x, 6) + _branchy(x[::-1], 5)
     assert fast(x) == pytest.approx(expected, rel=0, abs=1e-15)
     assert fast.overloads, "compiled inside the context"
+
+
+def test_a_level_out_of_range_is_refused_naming_the_parameter():
+    with pytest.raises(ValueError, match="opt must be 0, 1, 2, 3 or None, got 4"):
+        with compiling.loop_compile(opt=4):
+            pass
+    assert inline_closurecall.copy is copy
+
+
+def test_the_compile_inside_runs_llvm_passes_at_the_level_given(monkeypatch):
+    from numba.core import codegen
+
+    seen = []
+    build = codegen.CPUCodegen._pass_builder
+
+    def spy(self, **kwargs):
+        seen.append(kwargs.get("opt", config.OPT))
+        return build(self, **kwargs)
+
+    monkeypatch.setattr(codegen.CPUCodegen, "_pass_builder", spy)
+
+    def twice(x):
+        return 2.0 * x
+
+    fn = numba.njit(twice)
+    with compiling.loop_compile(opt=1):
+        fn.compile((numba.float64,))
+    assert fn(1.5) == 3.0
+    assert 1 in seen and 3 not in seen, seen  # numba's "cheap" module pass is at 0 whatever the level
+
+
+def test_the_lti_loop_is_specialised_at_level_one_and_the_others_at_the_process_level():
+    from nonsmooth.methods import compiled
+
+    lti = compiled.specialise("lti", {})
+    scalar = compiled.specialise("lti_scalar", {}, dims=(2, 1))
+    assert lti.loop.py_func.__globals__["LLVM_OPT"] == 1 and lti.batch.py_func.__globals__["LLVM_OPT"] == 1
+    assert scalar.loop.py_func.__globals__["LLVM_OPT"] is None
