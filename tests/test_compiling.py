@@ -93,6 +93,12 @@ def test_a_function_with_an_inlined_callee_compiles_to_the_same_results_in_the_c
     assert fast.overloads, "compiled inside the context"
 
 
+def test_the_replacement_module_is_copy_but_for_deepcopy():
+    assert compiling._COPY.copy is copy.copy and compiling._COPY.Error is copy.Error
+    assert compiling._COPY.deepcopy == compiling._STATE.deepcopy and compiling._COPY.deepcopy is not copy.deepcopy
+    assert compiling._COPY.deepcopy([1, [2]]) == [1, [2]]  # not a block: copy.deepcopy's answer
+
+
 def test_a_level_out_of_range_is_refused_naming_the_parameter():
     with pytest.raises(ValueError, match="opt must be 0, 1, 2, 3 or None, got 4"):
         with compiling.loop_compile(opt=4):

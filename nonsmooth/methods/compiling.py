@@ -64,9 +64,20 @@ class _ScopeSharingCopy:
         self.blocks = {}
 
 
+class _CopyModule(types.ModuleType):
+    """The ``copy`` module with :meth:`_ScopeSharingCopy.deepcopy` as its ``deepcopy``; every other name is copy's."""
+
+    def __init__(self, state: _ScopeSharingCopy):
+        super().__init__("copy")
+        self.deepcopy = state.deepcopy
+
+    def __getattr__(self, name):
+        return getattr(copy, name)
+
+
 _STATE = _ScopeSharingCopy()
 #: What ``numba.core.inline_closurecall`` sees as its ``copy`` module inside :func:`loop_compile`.
-_COPY = types.SimpleNamespace(deepcopy=_STATE.deepcopy, copy=copy.copy)
+_COPY = _CopyModule(_STATE)
 
 
 def applies() -> bool:
