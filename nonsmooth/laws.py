@@ -112,6 +112,11 @@ class Law:
     def is_time_dependent(self) -> bool:
         return False
 
+    @property
+    def is_complementarity(self) -> bool:
+        """Whether every component is ``0 ≤ y ⊥ λ ≥ 0`` at every time, by the law's kind (not by its values)."""
+        return False
+
     def at(self, t: float, args=None) -> "Law":
         """The law with time-dependent bounds evaluated at ``t`` (callables get ``args`` when given)."""
         return self
@@ -280,6 +285,10 @@ def Sign() -> Relay:
 class Complementarity(Law):
     """Complementarity ``0 ≤ y ⊥ λ ≥ 0`` (unilateral contact, ideal diode)."""
 
+    @property
+    def is_complementarity(self) -> bool:
+        return True
+
     def _arrays(self, m: int, t: float, args) -> LawArrays:
         zero, inf = np.zeros(m), np.full(m, np.inf)
         return LawArrays(np.ones(m), zero, inf, zero.copy(), inf.copy())
@@ -359,6 +368,10 @@ class Stack(Law):
     @property
     def is_time_dependent(self) -> bool:
         return any(law.is_time_dependent for law in self.laws)
+
+    @property
+    def is_complementarity(self) -> bool:
+        return all(law.is_complementarity for law in self.laws)
 
     def at(self, t: float, args=None) -> "Stack":
         return Stack(tuple(law.at(t, args) for law in self.laws)) if self.is_time_dependent else self

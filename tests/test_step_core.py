@@ -577,3 +577,36 @@ def test_a_nonlinear_model_with_two_law_components_in_the_compiled_loop_as_in_nu
     assert stuck.any(axis=0).all() and (~stuck).any(axis=0).all(), "each pendulum both sticks and slips"
     assert (stuck[:, 0] != stuck[:, 1]).any(), "one sticks while the other slips"
     assert a.extras["lemke_calls"] > 1 and a.extras["previous_mode_held"] > 100
+
+
+def test_a_law_is_complementarity_by_its_kind():
+    assert ns.Complementarity().is_complementarity
+    assert ns.Stack((ns.Complementarity(), ns.Complementarity())).is_complementarity
+    assert not ns.Stack((ns.Complementarity(), ns.Relay(0.0, 1.0))).is_complementarity
+    assert not ns.Relay(0.0, np.inf).is_complementarity  # the same set, but not known as such by its kind
+    assert not ns.Sign().is_complementarity
+
+
+def test_complementarity_laws_take_the_loop_without_the_box_reduction_with_the_same_trajectory(monkeypatch):
+    """The ``m > 1`` LTI loop for complementarity laws calls Lemke on the LCP itself (kernels.LCP_ONLY).
+
+    Its trajectory must be the general loop's (which finds the same LCP form at every Lemke call) bit for bit;
+    a relay system keeps the general loop.
+    """
+    from nonsmooth.methods import kernels, timestepping
+
+    from test_timestepping import _diode_bridge
+
+    system, x0, t_span = _diode_bridge(), [10.0, 0.0], (0.0, 2e-3)
+    lcp_loop = timestepping.specialised_for(system, 4)
+    solve = lcp_loop.loop.py_func.__globals__["solve_box"]
+    assert solve is not kernels.solve_box and solve.py_func.__globals__["LCP_ONLY"] is True
+    relay_loop = timestepping.specialised_for(relay_m2(), 2)
+    assert relay_loop.loop.py_func.__globals__["solve_box"] is kernels.solve_box and not kernels.LCP_ONLY
+    fast = ns.simulate(system, x0, t_span, h=1e-6, theta=0.5)
+    assert fast.extras["lemke_calls"] > 5, "the run must reach Lemke, where the two loops differ"
+    monkeypatch.setattr(ns.Complementarity, "is_complementarity", property(lambda self: False))
+    assert timestepping.specialised_for(system, 4).loop is not lcp_loop.loop
+    general = ns.simulate(system, x0, t_span, h=1e-6, theta=0.5)
+    assert np.array_equal(fast.x, general.x) and np.array_equal(fast.lam, general.lam)
+    assert np.array_equal(fast.mode, general.mode)

@@ -53,6 +53,12 @@ _lemke_affine = compiled_lemke_affine()
 #: Registered as numba jitables by compiled_lemke_affine: compiled once, with the kernel that calls them.
 _box_reduction, _lemke = box_reduction, lemke_kernel
 _max_pivots = numba.njit(cache=True)(default_max_pivots)
+#: Whether :func:`solve_box` is compiled for complementarity laws only (every ``lb = 0``, ``ub = ∞``): Lemke
+#: on the step's LCP itself, as :func:`lemke_box` does for such bounds, without compiling the box VI's
+#: reduction (the diode bridge's first compile 15.0 / 13.5 / 13.5 → 10.8 / 10.5 / 10.4 s, alternated; its step
+#: unchanged, the rectifier's 225–249 → 209–211 ns: its many Lemke calls skip lemke_box). Set by
+#: :func:`nonsmooth.methods.compiled.specialise` (``lcp=True``) in the copy it binds into the loop.
+LCP_ONLY = False
 #: The crossing rule of user events, the same function the Python loops and the other methods call.
 crossed = _inline(_events.crossed)
 
@@ -449,7 +455,10 @@ def solve_box(Ms, qs, lb, ub, lam, mode, first, counters, work, constant, size):
             counters[2] += 1
             return True, False, 0
     counters[3] += 1
-    z, code, pivots = lemke_box(Ms, qs, lb, ub, lcp, lcp_n, constant)
+    if LCP_ONLY:  # a compile-time constant: a loop specialised for complementarity laws, whose problem is its LCP
+        z, code, pivots = _lemke(Ms, qs, _max_pivots(m))
+    else:
+        z, code, pivots = lemke_box(Ms, qs, lb, ub, lcp, lcp_n, constant)
     if code != 0:
         return False, False, pivots
     for j in range(m):  # a loop, not lam[:] = z (whose shape check compiles numba's error formatting)
