@@ -380,6 +380,12 @@ def scalar_branches(M, q, lb, ub, slb, sub, prev_z, prev_mode, first, scale):
     return count, Z[c, 0]
 
 
+@_inline
+def lemke_lcp(M, q):
+    """Lemke on ``LCP(M, q)`` with the pivot cap of its size: ``(z, code, pivots)`` (a complementarity step)."""
+    return _lemke(M, q, _max_pivots(q.shape[0]))
+
+
 @_njit
 def lemke_box(M, q, lb, ub, lcp, lcp_n, constant):
     """Lemke on the box VI ``(M, q, lb, ub)``: ``(z, code, pivots)`` (:mod:`nonsmooth.backends.lemke`'s kernels).
@@ -398,7 +404,7 @@ def lemke_box(M, q, lb, ub, lcp, lcp_n, constant):
     for i in range(m):
         lcp_form = lcp_form and lb[i] == 0.0 and ub[i] == np.inf
     if lcp_form:
-        return _lemke(M, q, _max_pivots(m))
+        return lemke_lcp(M, q)
     n = lcp_n[0] if constant else 0
     if n == 0:
         M_r, R_r, q_r, P_r, z_r = _box_reduction(M, lb, ub)
@@ -456,7 +462,7 @@ def solve_box(Ms, qs, lb, ub, lam, mode, first, counters, work, constant, size):
             return True, False, 0
     counters[3] += 1
     if LCP_ONLY:  # a compile-time constant: a loop specialised for complementarity laws, whose problem is its LCP
-        z, code, pivots = _lemke(Ms, qs, _max_pivots(m))
+        z, code, pivots = lemke_lcp(Ms, qs)
     else:
         z, code, pivots = lemke_box(Ms, qs, lb, ub, lcp, lcp_n, constant)
     if code != 0:
