@@ -169,17 +169,44 @@ def test_newton_merits_solve_p_matrix_cases(merit):
 
 def test_lemke_box_reduction_with_finite_bounds_is_relay_to_lcp():
     from nonsmooth import BoxVI
-    from nonsmooth.backends.lemke import box_reduction
+    from nonsmooth.backends.lemke import box_lcp_q, box_lcp_z, box_reduction
     from nonsmooth.onestep import relay_to_lcp
 
     rng = np.random.default_rng(0)
     M, q = rng.standard_normal((3, 3)), rng.standard_normal(3)
     lb, ub = -rng.uniform(0, 1, 3), rng.uniform(0, 1, 3)
-    M_lcp, R, q_off, P, z_base = box_reduction(M, lb, ub)
+    M_lcp, comp, sign, offset, z_base = box_reduction(M, lb, ub)
     M_ref, q_ref = relay_to_lcp(BoxVI.from_arrays(M, q, lb, ub))
     np.testing.assert_allclose(M_lcp, M_ref, atol=1e-15)
-    np.testing.assert_allclose(R @ q + q_off, q_ref, atol=1e-15)
-    np.testing.assert_array_equal(z_base + P @ np.arange(6.0), lb + np.arange(3.0))  # z = lb + u
+    q_lcp = np.empty(6)
+    box_lcp_q(q, comp, sign, offset, q_lcp)
+    np.testing.assert_allclose(q_lcp, q_ref, atol=1e-15)
+    z = np.empty(3)
+    box_lcp_z(np.arange(6.0), comp, sign, z_base, z)
+    np.testing.assert_array_equal(z, lb + np.arange(3.0))  # z = lb + u
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_lemke_box_reduction_covers_every_kind_of_bound(compiled):
+    """Every row of lemke's table (a free component too): the reduced size and the box VI's solution.
+
+    The size is ``m + #(both finite) + #(both infinite)``; the solution is checked by the natural residual.
+    """
+    from nonsmooth.backends.lemke import box_reduction, compiled_lemke_box, lemke_box_kernel
+    from nonsmooth.onestep import natural_residual
+
+    rng = np.random.default_rng(3)
+    inf = np.inf
+    lb = np.array([0.0, -inf, -1.0, -inf, 2.0])
+    ub = np.array([inf, 1.0, 1.0, inf, inf])
+    assert box_reduction(np.eye(5), lb, ub)[0].shape == (7, 7)
+    kernel = compiled_lemke_box() if compiled else lemke_box_kernel
+    for _ in range(20):
+        L = rng.standard_normal((5, 5))
+        M, q = L @ L.T + 0.1 * np.eye(5), 5 * rng.standard_normal(5)
+        z, code, _ = kernel(M, q, lb, ub, 1000)
+        assert int(code) == 0
+        assert natural_residual(M, q, lb, ub, z) < 1e-12
 
 
 def test_lemke_kernel_api():

@@ -29,20 +29,23 @@ both infinite      ``z = x⁺ − x⁻``         ``w`` and ``−w``
 
 With every bound finite this is :func:`nonsmooth.onestep.relay_to_lcp` (size
 ``2m``, unknowns ``(z − lb, ν)``); with ``lb = 0, ub = ∞`` it is the LCP itself.
-In matrix form: ``z = z_base + P x`` and the LCP is ``(M_lcp, R q + q_off)`` with
-``M_lcp = R M P + N``, where ``R, P`` hold the signs and ``N`` the ``±1``
-couplings of the doubly bounded components. For ``M`` positive semidefinite
+Every LCP index ``k`` stands for one component ``c_k`` with a sign ``s_k ∈ {1, −1, 0}``
+(:func:`box_lcp_map`; 0 for a ``ν``), so the reduction is ``M_lcp[k, l] = s_k s_l M[c_k, c_l] + N_kl``
+(``N`` the ``±1`` couplings of the doubly bounded components), ``q_lcp = offset + s_k q[c_k]`` and
+``z = z_base + Σ_k s_k x_k e_{c_k}`` (:func:`box_lcp_fill`). For ``M`` positive semidefinite
 ``M_lcp`` is positive semidefinite too, so Lemke solves every monotone box VI
 with finite bounds.
 
-Kernels (plain Python/numpy, compiled unchanged by numba; float64 contiguous
-arrays, no Python objects):
+Kernels (plain Python loops on float64 contiguous arrays, no Python objects, compiled
+unchanged by numba: explicit loops are what numba compiles best and quickest — no
+broadcasting, no BLAS call, no shape-error formatting — and each function compiled is
+one more to compile before a loop that calls Lemke runs):
 
 * :func:`lemke_kernel` ``(M, q, max_pivots) -> (z, code, pivots)``, code 0
   solved, 1 secondary ray, 2 pivot cap;
 * :func:`lemke_box_kernel` ``(M, q, lb, ub, max_pivots) -> (z, code, pivots)``,
   the reduction done inside;
-* :func:`lemke_affine_kernel` ``(M_lcp, R, q_off, P, z_base, q, max_pivots)``,
+* :func:`lemke_affine_kernel` ``(M_lcp, comp, sign, offset, z_base, q, max_pivots)``,
   the same with the reduction of :func:`box_reduction` precomputed;
 * :func:`compiled_lemke`, :func:`compiled_lemke_box`, :func:`compiled_lemke_affine`:
   the numba versions, built once (``cache=True``), callable from other
@@ -51,7 +54,6 @@ arrays, no Python objects):
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -78,94 +80,17 @@ def default_max_pivots(n: int) -> int:
     return 100 * n + 1000
 
 
-def _lex_min_row(T, d, rows, count, n):
-    """Among ``rows[:count]`` (tied in the ratio test) the lexicographic minimum of ``B⁻¹ᵢ / dᵢ``.
-
-    Column by column of ``B⁻¹``, keep the rows within ``1e-12 · s`` of the
-    minimum, ``s`` the largest ``|B⁻¹ᵢₖ / dᵢ|`` of the tied rows (so entries at
-    rounding level count as equal, whatever the scale of ``M``), until one row is left.
-    """
-    big = 0.0
-    for j in range(count):
-        i = rows[j]
-        for k in range(n):
-            big = max(big, abs(T[i, k] / d[i]))
-    tol = 1e-12 * big
-    for k in range(n):
-        best = np.inf
-        for j in range(count):
-            i = rows[j]
-            best = min(best, T[i, k] / d[i])
-        kept = 0
-        for j in range(count):
-            i = rows[j]
-            if T[i, k] / d[i] <= best + tol:
-                rows[kept] = i
-                kept += 1
-        count = kept
-        if count == 1:
-            break
-    return rows[0]
-
-
-# The inner operations of the kernel, each in two implementations that do the
-# same floating-point operations: vectorized numpy (fast in plain Python) and
-# explicit loops (what numba compiles best — and quickest: no broadcasting, no BLAS
-# call, no shape-error formatting — registered by ``_jit`` as their numba
-# overloads). The kernel itself is one function for both.
-
-
-def _pivot(T, r, c):
-    """Pivot the tableau on ``(r, c)``: row ``r`` divided by ``T[r, c]``, column ``c`` eliminated."""
-    row = T[r]
-    row /= row[c]
-    col = T[:, c].copy()
-    col[r] = 0.0
-    T -= col[:, None] * row
-
-
-def _pivot_loops(T, r, c):
-    n, width = T.shape
-    p = T[r, c]
-    for j in range(width):
-        T[r, j] /= p
-    for i in range(n):
-        f = T[i, c]
-        if i != r and f != 0.0:
-            for j in range(width):
-                T[i, j] -= f * T[r, j]
-
-
-def _ratio_row(T, c, basis, rows):
+def _leaving_row(T, c, basis, rows):
     """Leaving row for entering column ``c`` (``-1``: no positive entry, a secondary ray).
 
-    Minimum ratio ``b_i / d_i`` over ``d_i > 1e-12 max(1, ‖d‖∞)``; ties are ratios
-    within ``1e-12 max(|min ratio|, ‖b‖∞ / ‖d‖∞)`` of the minimum (a tolerance that
-    scales with ``q`` and with ``M``; exact when ``b = 0``). Among ties the row of
-    ``z₀`` if present, else the lexicographic minimum of ``B⁻¹ᵢ / dᵢ``.
+    Minimum ratio ``b_i / d_i`` (``d`` the column ``c``, ``b`` the right-hand side) over
+    ``d_i > 1e-12 max(1, ‖d‖∞)``; ties are ratios within ``1e-12 max(|min ratio|, ‖b‖∞ / ‖d‖∞)`` of the
+    minimum (a tolerance that scales with ``q`` and with ``M``; exact when ``b = 0``). Among ties the row
+    of ``z₀`` if present, else the lexicographic minimum of ``B⁻¹ᵢ / dᵢ``: column by column of ``B⁻¹`` (the
+    ``w``-columns of the tableau) keep the rows within ``1e-12 · s`` of the minimum, ``s`` the largest
+    ``|B⁻¹ᵢₖ / dᵢ|`` of the tied rows (entries at rounding level count as equal, whatever the scale of
+    ``M``), until one row is left. ``rows``: work space of ``n`` integers.
     """
-    n = T.shape[0]
-    d = T[:, c]
-    b = T[:, 2 * n + 1]
-    dmax = float(np.abs(d).max())
-    cand = d > 1e-12 * (dmax if dmax > 1.0 else 1.0)
-    ratios = np.full(n, np.inf)
-    np.divide(b, d, out=ratios, where=cand)
-    tmin = float(ratios.min())
-    if tmin == np.inf:
-        return -1
-    tied = (ratios <= tmin + 1e-12 * max(abs(tmin), float(np.abs(b).max()) / dmax)).nonzero()[0]
-    if tied.shape[0] == 1:
-        return int(tied[0])
-    for i in tied:
-        if basis[i] == 2 * n:
-            return int(i)
-    count = tied.shape[0]
-    rows[:count] = tied
-    return _lex_min_row(T, d, rows, count, n)
-
-
-def _ratio_row_loops(T, c, basis, rows):
     n = T.shape[0]
     rhs = 2 * n + 1
     dmax = 0.0
@@ -190,170 +115,27 @@ def _ratio_row_loops(T, c, basis, rows):
                 return i
             rows[count] = i
             count += 1
-    if count == 1:
-        return rows[0]
-    return _lex_min_row(T, T[:, c], rows, count, n)
-
-
-def _fill_tableau(T, M, q):
-    """``T = [I | −M | −e | q]`` (``T`` zero on entry)."""
-    n = q.shape[0]
-    T[:, :n] = np.eye(n)
-    T[:, n:2 * n] = -M
-    T[:, 2 * n] = -1.0
-    T[:, 2 * n + 1] = q
-
-
-def _fill_tableau_loops(T, M, q):
-    n = q.shape[0]
-    for i in range(n):
-        T[i, i] = 1.0
-        for j in range(n):
-            T[i, n + j] = -M[i, j]
-        T[i, 2 * n] = -1.0
-        T[i, 2 * n + 1] = q[i]
-
-
-def _product(A, B):
-    """``A @ B``."""
-    return A @ B
-
-
-def _product_loops(A, B):
-    out = _zeros_2d(A.shape[0], B.shape[1])
-    for i in range(A.shape[0]):
-        for k in range(A.shape[1]):
-            a = A[i, k]
-            if a != 0.0:
-                for j in range(B.shape[1]):
-                    out[i, j] += a * B[k, j]
-    return out
-
-
-def _product_plus(A, B, C):
-    """``A @ B + C``."""
-    return A @ B + C
-
-
-def _product_plus_loops(A, B, C):
-    out = _product(A, B)
-    for i in range(out.shape[0]):
-        for j in range(out.shape[1]):
-            out[i, j] += C[i, j]
-    return out
-
-
-def _affine(A, x, c):
-    """``A @ x + c``."""
-    return A @ x + c
-
-
-def _affine_loops(A, x, c):
-    out = np.empty(A.shape[0])
-    for i in range(A.shape[0]):
-        acc = c[i]
-        for k in range(A.shape[1]):
-            acc += A[i, k] * x[k]
-        out[i] = acc
-    return out
-
-
-def _refine(T, A, basis, q):
-    """One step of iterative refinement of the basic solution ``x_B = B⁻¹q`` (in place).
-
-    ``A = [I | −M | −e]`` is the initial tableau, so the basis matrix is
-    ``B = A[:, basis]``; with ``B⁻¹`` read off the tableau, ``x_B += B⁻¹ (q − B x_B)``
-    recovers most digits lost to pivoting on an ill-conditioned ``M``.
-    """
-    n = q.shape[0]
-    x = T[:, 2 * n + 1]
-    x += T[:, :n] @ (q - A[:, basis] @ x)
-
-
-def _refine_loops(T, A, basis, q):
-    n = q.shape[0]
-    rhs = 2 * n + 1
-    res = np.empty(n)
+    big = 0.0  # the lexicographic rule among the tied rows
+    for j in range(count):
+        i = rows[j]
+        for k in range(n):
+            big = max(big, abs(T[i, k] / T[i, c]))
+    tol = 1e-12 * big
     for k in range(n):
-        res[k] = q[k]
-    for i in range(n):
-        xi = T[i, rhs]
-        v = basis[i]
-        for k in range(n):
-            res[k] -= A[k, v] * xi
-    for i in range(n):
-        acc = 0.0
-        for k in range(n):
-            acc += T[i, k] * res[k]
-        T[i, rhs] += acc
-
-
-def _first_row(q):
-    """The row where ``z₀`` enters: the most negative ``qᵢ``, exact ties to the largest index; −1 when ``q ≥ 0``."""
-    n = q.shape[0]
-    if n == 0 or q.min() >= 0.0:
-        return -1
-    return int(n - 1 - q[::-1].argmin())
-
-
-def _first_row_loops(q):
-    r = -1
-    best = 0.0
-    for i in range(q.shape[0]):
-        if q[i] < 0.0 and q[i] <= best:
-            best = q[i]
-            r = i
-    return r
-
-
-def _zeros(n):
-    """``np.zeros(n)``."""
-    return np.zeros(n)
-
-
-def _zeros_loops(n):
-    out = np.empty(n)
-    for i in range(n):
-        out[i] = 0.0
-    return out
-
-
-def _zeros_2d(n, k):
-    """``np.zeros((n, k))``."""
-    return np.zeros((n, k))
-
-
-def _zeros_2d_loops(n, k):
-    out = np.empty((n, k))
-    for i in range(n):
-        for j in range(k):
-            out[i, j] = 0.0
-    return out
-
-
-def _leading_columns(T, k):
-    """A copy of ``T[:, :k]``."""
-    return T[:, :k].copy()
-
-
-def _leading_columns_loops(T, k):
-    out = np.empty((T.shape[0], k))
-    for i in range(T.shape[0]):
-        for j in range(k):
-            out[i, j] = T[i, j]
-    return out
-
-
-def _identity_basis(n):
-    """``np.arange(n)``: the ``w`` variables basic."""
-    return np.arange(n)
-
-
-def _identity_basis_loops(n):
-    out = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        out[i] = i
-    return out
+        if count == 1:
+            break
+        best = np.inf
+        for j in range(count):
+            i = rows[j]
+            best = min(best, T[i, k] / T[i, c])
+        kept = 0
+        for j in range(count):
+            i = rows[j]
+            if T[i, k] / T[i, c] <= best + tol:
+                rows[kept] = i
+                kept += 1
+        count = kept
+    return rows[0]
 
 
 def lemke_kernel(M, q, max_pivots):
@@ -380,25 +162,51 @@ def lemke_kernel(M, q, max_pivots):
     Dense tableau ``[B⁻¹ | −B⁻¹M | −B⁻¹e | B⁻¹q]`` of shape ``(n, 2n + 2)``;
     variables ``0..n−1`` are ``w``, ``n..2n−1`` are ``z``, ``2n`` is ``z₀``.
     The first pivot brings ``z₀`` in at the most negative ``qᵢ``; exact ties go
-    to the largest index, the lexicographic choice for ``B⁻¹ = I``. The final
-    basic solution gets one step of iterative refinement (:func:`_refine`).
+    to the largest index, the lexicographic choice for ``B⁻¹ = I``. The leaving row
+    is :func:`_leaving_row`'s. The final basic solution ``x_B = B⁻¹q`` gets one step of
+    iterative refinement: with ``A = [I | −M | −e]`` the initial tableau, ``B = A[:, basis]``
+    and ``B⁻¹`` read off the tableau, ``x_B += B⁻¹ (q − B x_B)`` recovers most digits lost
+    to pivoting on an ill-conditioned ``M``.
     """
     n = q.shape[0]
-    z = _zeros(n)
-    r = _first_row(q)
-    if r < 0:
-        return z, 0, 0
+    z = np.empty(n)
+    r = -1
+    best = 0.0
+    for i in range(n):
+        z[i] = 0.0
+        if q[i] < 0.0 and q[i] <= best:
+            best = q[i]
+            r = i
+    if r < 0:  # q ≥ 0: z = 0
+        return z, SOLVED, 0
     z0 = 2 * n
-    T = _zeros_2d(n, 2 * n + 2)
-    _fill_tableau(T, M, q)
-    A = _leading_columns(T, z0 + 1)  # [I | −M | −e], for the final refinement
-    basis = _identity_basis(n)
+    rhs = z0 + 1
+    width = rhs + 1
+    T = np.empty((n, width))
+    A = np.empty((n, rhs))  # [I | −M | −e], for the final refinement
+    basis = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        for j in range(n):
+            T[i, j] = 1.0 if i == j else 0.0
+            T[i, n + j] = -M[i, j]
+        T[i, z0] = -1.0
+        T[i, rhs] = q[i]
+        for j in range(rhs):
+            A[i, j] = T[i, j]
+        basis[i] = i  # the w variables basic
     rows = np.empty(n, dtype=np.int64)
     entering = z0
     pivots = 0
     code = PIVOT_CAP
     while pivots < max_pivots:
-        _pivot(T, r, entering)
+        p = T[r, entering]  # pivot on (r, entering): row r divided by p, the column eliminated
+        for j in range(width):
+            T[r, j] /= p
+        for i in range(n):
+            f = T[i, entering]
+            if i != r and f != 0.0:
+                for j in range(width):
+                    T[i, j] -= f * T[r, j]
         leaving = basis[r]
         basis[r] = entering
         pivots += 1
@@ -406,68 +214,117 @@ def lemke_kernel(M, q, max_pivots):
             code = SOLVED
             break
         entering = leaving + n if leaving < n else leaving - n  # the complement enters
-        r = _ratio_row(T, entering, basis, rows)
+        r = _leaving_row(T, entering, basis, rows)
         if r < 0:
             code = SECONDARY_RAY
             break
-    if code == SOLVED:
-        _refine(T, A, basis, q)
+    if code == SOLVED:  # one step of iterative refinement of x_B
+        res = np.empty(n)
+        for k in range(n):
+            res[k] = q[k]
+        for i in range(n):
+            xi = T[i, rhs]
+            v = basis[i]
+            for k in range(n):
+                res[k] -= A[k, v] * xi
+        for i in range(n):
+            acc = 0.0
+            for k in range(n):
+                acc += T[i, k] * res[k]
+            T[i, rhs] += acc
     for i in range(n):
         if n <= basis[i] < z0:
-            z[basis[i] - n] = max(T[i, z0 + 1], 0.0)
+            z[basis[i] - n] = max(T[i, rhs], 0.0)
     return z, code, pivots
 
 
-def box_reduction(M, lb, ub):
-    """LCP form of the box VI ``(M, ·, lb, ub)``: ``(M_lcp, R, q_off, P, z_base)``.
+def box_lcp_map(lb, ub, comp, sign):
+    """The LCP form of the box VI with bounds ``(lb, ub)``: its size ``n``, ``comp[:n]`` and ``sign[:n]``.
 
-    For every ``q``: ``x`` solves ``LCP(M_lcp, R q + q_off)`` iff
-    ``z = z_base + P x`` solves the box VI (see the module docstring for the
-    per-component rules). Size ``n = m + #(both bounds finite) + #(both infinite)``.
+    LCP index ``k`` stands for component ``comp[k]`` with sign ``sign[k]``: ``k = i < m`` for every
+    component (sign ``−1`` when only ``ub`` is finite, else ``+1``), then one more index for every doubly
+    bounded (sign 0: its ``ν``) or free component (sign ``−1``: ``x⁻``), in order
+    (the module docstring's table). ``comp``, ``sign``: at least ``2m`` long.
     """
     m = lb.shape[0]
-    extra = np.empty(m, dtype=np.int64)
     n = m
-    for i in range(m):
-        extra[i] = -1
-        if np.isfinite(lb[i]) == np.isfinite(ub[i]):  # doubly bounded or free: a second unknown
-            extra[i] = n
-            n += 1
-    R = _zeros_2d(n, m)
-    P = _zeros_2d(m, n)
-    N = _zeros_2d(n, n)
-    c = _zeros(n)
-    z_base = _zeros(m)
     for i in range(m):
         lo = np.isfinite(lb[i])
         hi = np.isfinite(ub[i])
-        e = extra[i]
-        if lo:  # x_i = z_i − lb_i, row w_i (+ ν_i if ub is finite)
-            z_base[i] = lb[i]
-            P[i, i] = 1.0
-            R[i, i] = 1.0
-            if hi:  # ν_i ⊥ ub_i − z_i
-                N[i, e] = 1.0
-                N[e, i] = -1.0
-                c[e] = ub[i] - lb[i]
-        elif hi:  # x_i = ub_i − z_i, row −w_i
-            z_base[i] = ub[i]
-            P[i, i] = -1.0
-            R[i, i] = -1.0
-        else:  # z_i = x_i − x_e, rows w_i and −w_i
-            P[i, i] = 1.0
-            P[i, e] = -1.0
-            R[i, i] = 1.0
-            R[e, i] = -1.0
-    M_lcp = _product_plus(R, _product(M, P), N)
-    q_off = _affine(R, _affine(M, z_base, _zeros(m)), c)
-    return M_lcp, R, q_off, P, z_base
+        comp[i] = i
+        sign[i] = -1.0 if hi and not lo else 1.0
+        if lo == hi:  # doubly bounded or free: a second unknown
+            comp[n] = i
+            sign[n] = 0.0 if lo else -1.0
+            n += 1
+    return n
 
 
-def lemke_affine_kernel(M_lcp, R, q_off, P, z_base, q, max_pivots):
-    """Solve the reduced LCP ``(M_lcp, R q + q_off)`` and map back ``z = z_base + P x``."""
-    x, code, pivots = lemke_kernel(M_lcp, _affine(R, q, q_off), max_pivots)
-    return _affine(P, x, z_base), code, pivots
+def box_lcp_fill(M, lb, ub, comp, sign, n, M_lcp, offset, z_base):
+    """The reduced LCP's ``M_lcp`` (``n × n``), ``offset`` (``n``) and ``z_base`` (``m``), in place.
+
+    With ``(comp, sign)`` of :func:`box_lcp_map`: ``M_lcp[k, l] = sign_k sign_l M[comp_k, comp_l] + N_kl``,
+    ``N`` the ``±1`` couplings ``N[i, e] = 1, N[e, i] = −1`` of a doubly bounded component ``i`` and its ``ν``
+    (index ``e``); ``z_base`` is ``lb`` where finite, else ``ub`` where finite, else 0; ``offset[k] =
+    sign_k (M z_base)[comp_k]`` plus ``ub_i − lb_i`` at a ``ν``.
+    """
+    m = lb.shape[0]
+    for i in range(m):
+        z_base[i] = lb[i] if np.isfinite(lb[i]) else (ub[i] if np.isfinite(ub[i]) else 0.0)
+    for k in range(n):
+        a = comp[k]
+        acc = 0.0
+        for j in range(m):
+            acc += M[a, j] * z_base[j]
+        offset[k] = (0.0 if sign[k] != 0.0 else ub[a] - lb[a]) + sign[k] * acc
+        for j in range(n):
+            M_lcp[k, j] = sign[k] * sign[j] * M[a, comp[j]]
+    for k in range(m, n):
+        if sign[k] == 0.0:
+            M_lcp[comp[k], k] = 1.0
+            M_lcp[k, comp[k]] = -1.0
+
+
+def box_lcp_q(q, comp, sign, offset, out):
+    """The reduced LCP's ``q``: ``out[k] = offset[k] + sign_k q[comp_k]`` (:func:`box_lcp_fill`)."""
+    for k in range(out.shape[0]):
+        out[k] = offset[k] + sign[k] * q[comp[k]]
+
+
+def box_lcp_z(x, comp, sign, z_base, z):
+    """The box VI's solution from the reduced LCP's: ``z = z_base + Σ_k sign_k x_k e_{comp_k}``."""
+    for i in range(z.shape[0]):
+        z[i] = z_base[i]
+    for k in range(x.shape[0]):
+        z[comp[k]] += sign[k] * x[k]
+
+
+def box_reduction(M, lb, ub):
+    """LCP form of the box VI ``(M, ·, lb, ub)``: ``(M_lcp, comp, sign, offset, z_base)``.
+
+    For every ``q``: ``x`` solves ``LCP(M_lcp, offset + sign q[comp])`` iff ``z = z_base + Σ_k sign_k x_k
+    e_{comp_k}`` solves the box VI (:func:`box_lcp_map`, :func:`box_lcp_fill`; the module docstring's
+    table). Size ``n = m + #(both bounds finite) + #(both infinite)``.
+    """
+    m = lb.shape[0]
+    comp = np.empty(2 * m, dtype=np.int64)
+    sign = np.empty(2 * m)
+    n = box_lcp_map(lb, ub, comp, sign)
+    M_lcp = np.empty((n, n))
+    offset = np.empty(n)
+    z_base = np.empty(m)
+    box_lcp_fill(M, lb, ub, comp[:n], sign[:n], n, M_lcp, offset, z_base)
+    return M_lcp, comp[:n], sign[:n], offset, z_base
+
+
+def lemke_affine_kernel(M_lcp, comp, sign, offset, z_base, q, max_pivots):
+    """Solve the reduced LCP of :func:`box_reduction` for this ``q`` and map its solution back."""
+    q_lcp = np.empty(offset.shape[0])
+    box_lcp_q(q, comp, sign, offset, q_lcp)
+    x, code, pivots = lemke_kernel(M_lcp, q_lcp, max_pivots)
+    z = np.empty(z_base.shape[0])
+    box_lcp_z(x, comp, sign, z_base, z)
+    return z, code, pivots
 
 
 def lemke_box_kernel(M, q, lb, ub, max_pivots):
@@ -475,38 +332,29 @@ def lemke_box_kernel(M, q, lb, ub, max_pivots):
 
     ``max_pivots`` caps the pivots of the reduced LCP (size up to ``2m``).
     """
-    M_lcp, R, q_off, P, z_base = box_reduction(M, lb, ub)
-    return lemke_affine_kernel(M_lcp, R, q_off, P, z_base, q, max_pivots)
+    M_lcp, comp, sign, offset, z_base = box_reduction(M, lb, ub)
+    return lemke_affine_kernel(M_lcp, comp, sign, offset, z_base, q, max_pivots)
 
 
 _JIT: dict = {}
 
 
-def _typed_as(impl):
-    """An overload's typing function returning ``impl`` for any argument types, with ``impl``'s signature."""
-    @functools.wraps(impl)
-    def typing(*args):
-        return impl
-    return typing
+def register_jitables() -> None:
+    """Register the kernels and the functions they call as numba jitables (once), callable from compiled code."""
+    if not _JIT:
+        import numba
+        from numba.extending import register_jitable
+
+        for helper in (_leaving_row, lemke_kernel, box_lcp_map, box_lcp_fill, box_lcp_q, box_lcp_z, box_reduction,
+                       lemke_affine_kernel):
+            register_jitable(helper)
+        for fn in (lemke_kernel, lemke_affine_kernel, lemke_box_kernel, box_reduction):
+            _JIT[fn.__name__] = numba.njit(cache=True)(fn)
 
 
 def _jit(name: str):
-    """The numba-compiled kernel ``name``, built once (helpers registered as jitable)."""
-    if not _JIT:
-        import numba
-        from numba.extending import overload, register_jitable
-
-        for numpy_form, loops in ((_pivot, _pivot_loops), (_ratio_row, _ratio_row_loops), (_refine, _refine_loops),
-                                  (_fill_tableau, _fill_tableau_loops), (_product, _product_loops),
-                                  (_product_plus, _product_plus_loops), (_affine, _affine_loops),
-                                  (_first_row, _first_row_loops), (_zeros, _zeros_loops),
-                                  (_zeros_2d, _zeros_2d_loops), (_leading_columns, _leading_columns_loops),
-                                  (_identity_basis, _identity_basis_loops)):
-            overload(numpy_form)(_typed_as(loops))
-        for helper in (_lex_min_row, lemke_kernel, box_reduction, lemke_affine_kernel):
-            register_jitable(helper)
-        for fn in (lemke_kernel, lemke_affine_kernel, lemke_box_kernel):
-            _JIT[fn.__name__] = numba.njit(cache=True)(fn)
+    """The numba-compiled kernel ``name``, built once."""
+    register_jitables()
     return _JIT[name]
 
 
@@ -537,7 +385,8 @@ class LemkeOptions:
     max_pivots : int or None
         Pivot cap; ``None`` means :func:`default_max_pivots` of the (reduced) LCP size.
     compiled : bool
-        Run the numba-compiled kernel (default) or the same kernel as plain Python/numpy.
+        Run the numba-compiled kernel (default) or the same kernel as plain Python (the same arithmetic:
+        the same results, bit for bit; slow, for checking the compiled one).
     """
 
     max_pivots: int | None = None
@@ -571,8 +420,9 @@ class LemkeBackend(Backend):
         if problem.is_lcp:
             M_lcp, affine = np.ascontiguousarray(problem.M), None
         else:
-            M_lcp, R, q_off, P, z_base = box_reduction(problem.M, problem.lb, problem.ub)
-            affine = (M_lcp, R, q_off, P, z_base)
+            reduce = _jit("box_reduction") if opts.compiled else box_reduction
+            affine = reduce(np.ascontiguousarray(problem.M), problem.lb, problem.ub)
+            M_lcp = affine[0]
         cap = opts.max_pivots if opts.max_pivots is not None else default_max_pivots(M_lcp.shape[0])
         if opts.compiled:
             kernel = compiled_lemke() if affine is None else compiled_lemke_affine()

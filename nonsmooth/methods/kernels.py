@@ -42,17 +42,30 @@ import numba
 import numpy as np
 
 from .. import events as _events
-from ..backends.lemke import box_reduction, compiled_lemke_affine, default_max_pivots, lemke_kernel
+from ..backends.lemke import (
+    box_lcp_fill,
+    box_lcp_map,
+    default_max_pivots,
+    lemke_affine_kernel,
+    lemke_kernel,
+    register_jitables,
+)
 from ..modes import ZERO_TOL
 from ..results import MODE_INTERIOR, MODE_LOWER, MODE_UPPER
 
 _njit = numba.njit(cache=True)
 #: The functions on every step's path are inlined into the loop (numba IR inlining: no call, no reference counting).
 _inline = numba.njit(cache=True, inline="always")
-_lemke_affine = compiled_lemke_affine()
-#: Registered as numba jitables by compiled_lemke_affine: compiled once, with the kernel that calls them.
-_box_reduction, _lemke = box_reduction, lemke_kernel
-_max_pivots = numba.njit(cache=True)(default_max_pivots)
+register_jitables()
+#: Lemke's kernels as numba jitables, each compiled once, with the first function that calls it — except
+#: ``lemke_affine_kernel`` and the pivot cap, inlined: numba re-optimises and code-generates the code of every
+#: library a library links, so each level of calls between the loop and ``lemke_kernel`` compiles it once
+#: more (the loop → ``lemke_box`` → ``lemke_affine_kernel`` → ``lemke_kernel`` chain, and ``mode_operator`` →
+#: ``gauss_solve_inplace``, code-generated 45 896 lines of LLVM IR for the two-mass system's loop; one level
+#: less in each, 27 561).
+_box_lcp_map, _box_lcp_fill, _lemke = box_lcp_map, box_lcp_fill, lemke_kernel
+_lemke_affine = _inline(lemke_affine_kernel)
+_max_pivots = _inline(default_max_pivots)
 #: Whether :func:`solve_box` is compiled for complementarity laws only (every ``lb = 0``, ``ub = ∞``): Lemke
 #: on the step's LCP itself, as :func:`lemke_box` does for such bounds, without compiling the box VI's
 #: reduction (the diode bridge's first compile 15.0 / 13.5 / 13.5 → 10.8 / 10.5 / 10.4 s, alternated; its step
@@ -221,8 +234,9 @@ def scalar_candidates(Ms, qs, lb, ub, slb, sub, prev_z, Z, scale):
 #: system, the previous mode's solution, and the cache of mode operators (:func:`mode_operator`): per slot the
 #: mode's code ``key`` (−1: empty), ``Z`` and ``z0``, and the system's right-hand sides ``R``; ``w = Mz + q``
 #: of the solution found (:func:`affine`), which the loop's residual reads (:func:`residual_from`); Lemke's
-#: reduction of the box VI to an LCP, flat (:func:`lcp_views`), and its size (0: not built; :func:`lemke_box`).
-BoxWork = namedtuple("BoxWork", "idx A held key Z z0 R w lcp lcp_n")
+#: reduction of the box VI to an LCP, flat (:func:`lcp_views`), and its size and components ``[n, comp…]``
+#: (``n = 0``: not built; :func:`lemke_box`).
+BoxWork = namedtuple("BoxWork", "idx A held key Z z0 R w lcp lcp_index")
 
 #: Slots of the mode-operator cache (direct-mapped on the mode's base-3 code).
 MODE_SLOTS = 64
@@ -234,28 +248,31 @@ def box_work(m):
     key = np.empty(MODE_SLOTS, dtype=np.int64)
     for i in range(MODE_SLOTS):
         key[i] = -1
-    lcp_n = np.empty(1, dtype=np.int64)
-    lcp_n[0] = 0
+    lcp_index = np.empty(1 + 2 * m, dtype=np.int64)
+    lcp_index[0] = 0
     return BoxWork(np.empty(m, dtype=np.int64), np.empty((m, m)), np.empty(m), key,
                    np.empty((MODE_SLOTS, m, m)), np.empty((MODE_SLOTS, m)), np.empty((m, m + 1)), np.empty(m),
-                   np.empty(lcp_size(m)), lcp_n)
+                   np.empty(lcp_size(m)), lcp_index)
 
 
 @_inline
 def lcp_size(m):
-    """Floats of :func:`~nonsmooth.backends.lemke.box_reduction`'s ``(M_lcp, R, q_off, P, z_base)`` at most (n ≤ 2m)."""
+    """Floats of the reduction's ``sign``, ``M_lcp``, ``offset``, ``z_base`` at most (:func:`lcp_views`, ``n ≤ 2m``)."""
     n = 2 * m
-    return n * n + n * m + n + m * n + m
+    return n + n * n + n + m
 
 
 @_inline
 def lcp_views(buf, n, m):
-    """``(M_lcp, R, q_off, P, z_base)`` of an LCP of size ``n``, C-contiguous views into ``buf``."""
-    a = n * n
-    b = a + n * m
+    """``(sign, M_lcp, offset, z_base)`` of the box VI's LCP of size ``n``, C-contiguous views into ``buf``.
+
+    :func:`~nonsmooth.backends.lemke.box_reduction`'s arrays (``comp`` is in the box work's ``lcp_index``);
+    ``sign`` at the start (``2m`` long: written before ``n`` is known).
+    """
+    a = 2 * m
+    b = a + n * n
     c = b + n
-    d = c + m * n
-    return (buf[:a].reshape((n, n)), buf[a:b].reshape((n, m)), buf[b:c], buf[c:d].reshape((m, n)), buf[d:d + m])
+    return buf[:n], buf[a:b].reshape((n, n)), buf[b:c], buf[c:c + m]
 
 
 @_inline
@@ -305,7 +322,7 @@ def mode_operator(M, lb, ub, guess, Z, z0, idx, A, R):
         R[a, m] = acc
         for c2 in range(nI):
             A[a, c2] = M[i, idx[c2]]
-    if not gauss_solve_inplace(A[:nI, :nI], R[:nI]):
+    if not gauss_solve(A, R, nI, m + 1):  # inlined: no library under this one to link (first compile)
         return False
     for a in range(nI):
         i = idx[a]
@@ -387,14 +404,14 @@ def lemke_lcp(M, q):
 
 
 @_njit
-def lemke_box(M, q, lb, ub, lcp, lcp_n, constant):
+def lemke_box(M, q, lb, ub, lcp, lcp_index, constant):
     """Lemke on the box VI ``(M, q, lb, ub)``: ``(z, code, pivots)`` (:mod:`nonsmooth.backends.lemke`'s kernels).
 
     A complementarity problem (every ``lb = 0``, ``ub = ∞``) is its own LCP: Lemke on ``(M, q)``, the
     reduction's identity maps skipped (the same arithmetic: they add zeros). Other bounds are reduced to
     an LCP (:func:`~nonsmooth.backends.lemke.box_reduction`) kept in the flat ``lcp`` (:func:`lcp_views`;
-    ``lcp_n[0]`` its size, 0 when empty): with ``constant`` (the same ``M`` and bounds on every call with
-    these arrays) built on the first call only, else on every call and marked as no constant call's. A
+    ``lcp_index = [n, comp…]``, ``n = 0`` when empty): with ``constant`` (the same ``M`` and bounds on every
+    call with these arrays) built on the first call only, else on every call and marked as no constant call's. A
     Lemke call on the rectifier's four diodes (two pivots): 986 ns with the reduction at every call,
     446 ns kept, 308 ns as an LCP. Not inlined: one call into it from the loop, as into
     ``lemke_box_kernel`` before it (first compile).
@@ -405,24 +422,15 @@ def lemke_box(M, q, lb, ub, lcp, lcp_n, constant):
         lcp_form = lcp_form and lb[i] == 0.0 and ub[i] == np.inf
     if lcp_form:
         return lemke_lcp(M, q)
-    n = lcp_n[0] if constant else 0
+    n = lcp_index[0] if constant else 0
+    comp = lcp_index[1:]
     if n == 0:
-        M_r, R_r, q_r, P_r, z_r = _box_reduction(M, lb, ub)
-        n = q_r.shape[0]
-        M_v, R_v, q_v, P_v, z_v = lcp_views(lcp, n, m)
-        for i in range(n):  # loops, not slice assignment (which compiles numba's error formatting)
-            for j in range(n):
-                M_v[i, j] = M_r[i, j]
-            for j in range(m):
-                R_v[i, j] = R_r[i, j]
-            q_v[i] = q_r[i]
-        for i in range(m):
-            for j in range(n):
-                P_v[i, j] = P_r[i, j]
-            z_v[i] = z_r[i]
-        lcp_n[0] = n if constant else 0
-    M_lcp, R_lcp, q_off, P_lcp, z_base = lcp_views(lcp, n, m)
-    return _lemke_affine(M_lcp, R_lcp, q_off, P_lcp, z_base, q, _max_pivots(n))
+        n = _box_lcp_map(lb, ub, comp, lcp[:2 * m])
+        sign, M_lcp, offset, z_base = lcp_views(lcp, n, m)
+        _box_lcp_fill(M, lb, ub, comp, sign, n, M_lcp, offset, z_base)
+        lcp_index[0] = n if constant else 0
+    sign, M_lcp, offset, z_base = lcp_views(lcp, n, m)
+    return _lemke_affine(M_lcp, comp[:n], sign, offset, z_base, q, _max_pivots(n))
 
 
 @_inline
@@ -441,7 +449,7 @@ def solve_box(Ms, qs, lb, ub, lam, mode, first, counters, work, constant, size):
     measured 1.6× faster on the diode bridge picked another λ there (6.4 against 0).
     """
     m = qs.shape[0]
-    idx, A, held, key, Z, z0, R, w, lcp, lcp_n = work
+    idx, A, held, key, Z, z0, R, w, lcp, lcp_index = work
     tol = ZERO_TOL * size  # size: problem_size(qs, scale), the caller's
     if not first:
         if constant and m <= 39:  # 3^39 < 2^63: the code is exact
@@ -464,7 +472,7 @@ def solve_box(Ms, qs, lb, ub, lam, mode, first, counters, work, constant, size):
     if LCP_ONLY:  # a compile-time constant: a loop specialised for complementarity laws, whose problem is its LCP
         z, code, pivots = lemke_lcp(Ms, qs)
     else:
-        z, code, pivots = lemke_box(Ms, qs, lb, ub, lcp, lcp_n, constant)
+        z, code, pivots = lemke_box(Ms, qs, lb, ub, lcp, lcp_index, constant)
     if code != 0:
         return False, False, pivots
     for j in range(m):  # a loop, not lam[:] = z (whose shape check compiles numba's error formatting)
