@@ -452,16 +452,16 @@ def solve_box(Ms, qs, lb, ub, lam, mode, first, counters, work, constant, size):
     idx, A, held, key, Z, z0, R, w, lcp, lcp_index = work
     tol = ZERO_TOL * size  # size: problem_size(qs, scale), the caller's
     if not first:
-        if constant and m <= 39:  # 3^39 < 2^63: the code is exact
-            mcode = mode_code(mode)
-            slot = mcode % MODE_SLOTS
-            if key[slot] != mcode and key[slot] != -2 - mcode:  # -2 - code: the mode's M_II is singular
-                key[slot] = mcode if mode_operator(Ms, lb, ub, mode, Z[slot], z0[slot], idx, A, R) else -2 - mcode
-            ok = key[slot] == mcode and holds_by_operator(Ms, qs, lb, ub, mode, Z[slot], z0[slot], held, w, tol)
-        else:  # this call's M: the operator in slot 0, marked as no mode's for a later constant call
-            key[0] = -1
-            ok = (mode_operator(Ms, lb, ub, mode, Z[0], z0[0], idx, A, R)
-                  and holds_by_operator(Ms, qs, lb, ub, mode, Z[0], z0[0], held, w, tol))
+        cached = constant and m <= 39  # 3^39 < 2^63: the code is exact
+        mcode = mode_code(mode) if cached else -1
+        slot = mcode % MODE_SLOTS if cached else 0
+        if cached and (key[slot] == mcode or key[slot] == -2 - mcode):  # -2 - code: the mode's M_II is singular
+            built = key[slot] == mcode
+        else:  # not cached: this call's M, the operator in slot 0, marked as no mode's for a later constant call
+            built = mode_operator(Ms, lb, ub, mode, Z[slot], z0[slot], idx, A, R)
+            key[slot] = (mcode if built else -2 - mcode) if cached else -1
+        # one call site of each (each site is compiled: inlined, or linked and code-generated again)
+        ok = built and holds_by_operator(Ms, qs, lb, ub, mode, Z[slot], z0[slot], held, w, tol)
         if ok:
             for j in range(m):
                 lam[j] = held[j]
