@@ -45,6 +45,28 @@ def test_the_copy_module_and_the_level_are_set_inside_the_context_only_and_neste
     assert compiling._STATE.scope is None and not compiling._STATE.blocks
 
 
+def test_the_collector_is_off_inside_the_context_and_as_it_was_after():
+    import gc
+
+    assert gc.isenabled()
+    with compiling.loop_compile():
+        assert not gc.isenabled()
+        with compiling.loop_compile():
+            assert not gc.isenabled()
+        assert not gc.isenabled()  # the inner context left, the outer still open
+    assert gc.isenabled()
+    gc.disable()
+    try:
+        with compiling.loop_compile():
+            pass
+        assert not gc.isenabled()  # off before: left off
+    finally:
+        gc.enable()
+    with pytest.raises(RuntimeError), compiling.loop_compile():
+        raise RuntimeError("a failed compile")
+    assert gc.isenabled()
+
+
 @copies_blocks
 def test_the_blocks_of_one_copy_share_one_new_scope_and_the_next_copy_gets_its_own():
     the_ir = compiler.run_frontend(_branchy)

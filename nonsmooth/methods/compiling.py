@@ -1,8 +1,8 @@
-r"""How the loops are compiled: numba's inliner without its quadratic copy, and the LLVM optimisation level.
+r"""How the loops are compiled: numba's inliner without its quadratic copy, the LLVM level, no cyclic GC.
 
 :func:`loop_compile` is the context :func:`nonsmooth.methods.compiled.warm_up` compiles a loop in. It holds
 numba's compiler lock (numba takes it again inside, so no other thread compiles meanwhile and sees the
-settings) and sets two things for the compiles inside, restoring both when it is left:
+settings) and sets three things for the compiles inside, restoring them when it is left:
 
 **One copy of a callee's scope per copy of the callee.** numba inlines an ``inline="always"`` function
 by copying the callee's IR twice per call site (``InlineWorker.inline_ir``), block by block, each
@@ -27,12 +27,21 @@ replaced (:func:`applies`).
 generation keeps the level of the process). The ``m > 1`` LTI loop is compiled at level 1
 (:func:`nonsmooth.methods.compiled.specialise`): its first compile 2 s shorter, its step as fast or
 faster (docs/performance.md); the other loops are faster at 3.
+
+**No cyclic garbage collection.** numba's passes allocate millions of short-lived objects, and
+Python's collector, triggered by the allocation count, traverses the growing heap again and again:
+``gc_collect_main`` and its visits were ≈ 8 % of the samples of a first compile of the two-mass
+system's loop (``perf``). With the collector off inside the context that compile took 11.2 / 10.8 s
+against 11.8 / 11.7 s (alternated), for 40 MB more peak memory (267 → 307 MB). The collector is
+switched on again, if it was on, when the outermost context is left; reference counting frees
+everything acyclic meanwhile as always.
 """
 
 from __future__ import annotations
 
 import contextlib
 import copy
+import gc
 import types
 
 from numba.core import config, inline_closurecall, ir
@@ -87,14 +96,15 @@ def applies() -> bool:
 
 @contextlib.contextmanager
 def loop_compile(opt: int | None = None):
-    """numba compiles in this context: one scope copy per inlined copy, LLVM's passes at level ``opt``.
+    """numba compiles in this context: one scope copy per inlined copy, LLVM's passes at level ``opt``, no GC.
 
     ``opt``: 0–3, or ``None`` for the process's level (``NUMBA_OPT``). See the module docstring.
     """
     if opt is not None and opt not in (0, 1, 2, 3):
         raise ValueError(f"opt must be 0, 1, 2, 3 or None, got {opt!r}")
     with global_compiler_lock:
-        saved_copy, saved_opt = inline_closurecall.copy, config.OPT
+        saved_copy, saved_opt, collecting = inline_closurecall.copy, config.OPT, gc.isenabled()
+        gc.disable()
         if applies():
             inline_closurecall.copy = _COPY
         if opt is not None:
@@ -103,5 +113,7 @@ def loop_compile(opt: int | None = None):
             yield
         finally:
             inline_closurecall.copy, config.OPT = saved_copy, saved_opt
+            if collecting:  # the outermost context (an inner one found it off)
+                gc.enable()
             if saved_copy is not _COPY:  # the outermost context: nothing copied is needed any more
                 _STATE.release()
