@@ -443,6 +443,33 @@ def test_the_cached_mode_operator_gives_the_modes_solution():
     assert (cached.key >= 0).sum() > 3, "several modes were cached"
 
 
+def test_a_mode_whose_interior_block_is_singular_is_marked_and_never_taken_from_the_cache():
+    """``M_II`` singular for the guessed mode: Lemke solves the step, and the slot remembers the mode as singular.
+
+    ``M = [[1, 1], [1, 1]]`` (monotone) with both components interior: no mode operator exists. The cache
+    starts as zeros, an operator that would "hold" with ``λ = 0`` (an interior mode checks only the box), so
+    taking the unbuilt slot would give the wrong ``λ``; the second call finds the mark and goes to Lemke too.
+    """
+    from nonsmooth.methods import kernels
+
+    M = np.array([[1.0, 1.0], [1.0, 1.0]])
+    q = np.array([-0.5, -0.5])
+    lb, ub = np.full(2, -1.0), np.full(2, 1.0)
+    work = kernels.box_work(2)
+    work.Z[:] = 0.0
+    work.z0[:] = 0.0
+    counters = np.zeros(4, dtype=np.int64)
+    for call in (1, 2):
+        lam = np.zeros(2)
+        mode = np.full(2, MODE_INTERIOR, dtype=np.int8)
+        solved, _, _ = kernels.solve_box(M, q, lb, ub, lam, mode, False, counters, work, True,
+                                         kernels.problem_size(q, 1.0))
+        assert solved and counters[2] == 0 and counters[3] == call, "the guess never held: Lemke both times"
+        np.testing.assert_allclose(M @ lam + q, 0.0, atol=1e-12)  # interior: w = 0 (λ1 + λ2 = 0.5)
+        code = kernels.mode_code(np.full(2, MODE_INTERIOR, dtype=np.int8))
+        assert work.key[code % kernels.MODE_SLOTS] == -2 - code, "the slot marks the mode as singular"
+
+
 def test_the_small_dense_solve_matches_lapack_by_cofactors_and_by_elimination():
     """kernels.solve_dense: the n = 2, 3 cofactor route, its fallback to elimination, and n = 4, against LAPACK.
 
