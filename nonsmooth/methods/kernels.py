@@ -62,7 +62,7 @@ register_jitables()
 #: library a library links, so each level of calls between the loop and ``lemke_kernel`` compiles it once
 #: more (the loop → ``lemke_box`` → ``lemke_affine_kernel`` → ``lemke_kernel`` chain, and ``mode_operator`` →
 #: ``gauss_solve_inplace``, code-generated 45 896 lines of LLVM IR for the two-mass system's loop; one level
-#: less in each, 27 561).
+#: less in each, 27 463).
 _box_lcp_map, _box_lcp_fill, _lemke = box_lcp_map, box_lcp_fill, lemke_kernel
 _lemke_affine = _inline(lemke_affine_kernel)
 _max_pivots = _inline(default_max_pivots)
