@@ -188,7 +188,10 @@ def test_a_store_of_another_sweep_is_refused(tmp_path):
 
 
 KILLED = {"A": np.linspace(0.5, 3.0, 8).tolist(), "B": np.linspace(0.5, 3.0, 8).tolist()}
-KILLED_OPTIONS = {"h": 1e-4, "t_span": (0.0, 60.0)}
+#: ≈ 70 ms a point (2.4 million steps), ≈ 4.5 s for the 64: the kill after 8 points leaves most of them undone even
+#: when the store's reads are slow or fail for a while (at 60 s a point, 18 ms, a clean clone's run once saw the
+#: whole sweep written before the kill landed).
+KILLED_OPTIONS = {"h": 1e-4, "t_span": (0.0, 240.0)}
 
 
 def test_a_sweep_killed_midway_resumes_without_recomputing(tmp_path):
