@@ -115,6 +115,8 @@ def _leaving_row(T, c, basis, rows):
                 return i
             rows[count] = i
             count += 1
+    if count == 1:  # no tie (the common case)
+        return rows[0]
     big = 0.0  # the lexicographic rule among the tied rows
     for j in range(count):
         i = rows[j]
@@ -122,8 +124,6 @@ def _leaving_row(T, c, basis, rows):
             big = max(big, abs(T[i, k] / T[i, c]))
     tol = 1e-12 * big
     for k in range(n):
-        if count == 1:
-            break
         best = np.inf
         for j in range(count):
             i = rows[j]
@@ -135,6 +135,8 @@ def _leaving_row(T, c, basis, rows):
                 rows[kept] = i
                 kept += 1
         count = kept
+        if count == 1:
+            break
     return rows[0]
 
 
