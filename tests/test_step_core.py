@@ -614,26 +614,3 @@ def test_a_law_is_complementarity_by_its_kind():
     assert not ns.Sign().is_complementarity
 
 
-def test_complementarity_laws_take_the_loop_without_the_box_reduction_with_the_same_trajectory(monkeypatch):
-    """The ``m > 1`` LTI loop for complementarity laws calls Lemke on the LCP itself (kernels.LCP_ONLY).
-
-    Its trajectory must be the general loop's (which finds the same LCP form at every Lemke call) bit for bit;
-    a relay system keeps the general loop.
-    """
-    from nonsmooth.methods import kernels, timestepping
-
-    from test_timestepping import _diode_bridge
-
-    system, x0, t_span = _diode_bridge(), [10.0, 0.0], (0.0, 2e-3)
-    lcp_loop = timestepping.specialised_for(system, 4)
-    solve = lcp_loop.loop.py_func.__globals__["solve_box"]
-    assert solve is not kernels.solve_box and solve.py_func.__globals__["LCP_ONLY"] is True
-    relay_loop = timestepping.specialised_for(relay_m2(), 2)
-    assert relay_loop.loop.py_func.__globals__["solve_box"] is kernels.solve_box and not kernels.LCP_ONLY
-    fast = ns.simulate(system, x0, t_span, h=1e-6, theta=0.5)
-    assert fast.extras["lemke_calls"] > 5, "the run must reach Lemke, where the two loops differ"
-    monkeypatch.setattr(ns.Complementarity, "is_complementarity", property(lambda self: False))
-    assert timestepping.specialised_for(system, 4).loop is not lcp_loop.loop
-    general = ns.simulate(system, x0, t_span, h=1e-6, theta=0.5)
-    assert np.array_equal(fast.x, general.x) and np.array_equal(fast.lam, general.lam)
-    assert np.array_equal(fast.mode, general.mode)

@@ -395,8 +395,7 @@ def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: f
 
     opts = step_options(first, theta, tol, newton, newton_tol, max_newton, scale)
     t_c = time.perf_counter()
-    lcp = all(s.law.is_complementarity for s in systems)  # every member's law (stops at the first that is not)
-    spec = specialised_for(first, m, n=n, max_newton=opts.max_newton, lcp=lcp)  # a nonlinear model's: its (n, m)
+    spec = specialised_for(first, m, n=n, max_newton=opts.max_newton)  # a nonlinear model's: its (n, m)
     compile_time = time.perf_counter() - t_c
     timed_bounds = spec.tabulate is not None
     tabs = _member_tables(systems, m, grid, timed_bounds)

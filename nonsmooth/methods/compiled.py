@@ -60,7 +60,7 @@ import numpy as np
 
 from ..results import MODE_INTERIOR
 from ..systems import is_numba_function
-from . import kernels
+from . import entry, kernels
 from .compiling import loop_compile
 from .kernels import problem_size, residual_from, solve_box, solve_scalar
 from .lowlevel import borrowed, fill, fill_flat, stack_array
@@ -989,7 +989,8 @@ def run_batch(lo, hi, grid, opts, datas, P, tabs, timed_bounds, chunk, X, LAM, M
 #: Source files whose change must invalidate every specialised loop (numba tracks only the file of
 #: the function it caches, not the functions it calls).
 _OWN_SOURCES = (__file__, kernels.__file__, sys.modules[kernels._lemke_affine.py_func.__module__].__file__,
-                sys.modules[kernels.crossed.py_func.__module__].__file__, sys.modules[borrowed.__module__].__file__)
+                sys.modules[kernels.crossed.py_func.__module__].__file__, sys.modules[borrowed.__module__].__file__,
+                entry.__file__)
 _SPECIALISED: dict = {}
 #: The specialisations by the identity of the model's function objects (kept alive here, so no other object
 #: takes their ids) and the options: what :func:`specialise` found for them before. At most
@@ -1051,7 +1052,7 @@ def _bind(pyfunc, g: dict, name: str, tag: str, cache: bool, inline: bool = Fals
 
 def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: bool = True,
                bounds: dict | None = None, events: tuple = (), scalar: bool = False, dims: tuple = (0, 0),
-               check_once: bool = True, lcp: bool = False):
+               check_once: bool = True):
     """The compiled ``(run, tabulate_bounds)`` for a model; compiled on first use, cached on disk.
 
     Parameters
@@ -1082,25 +1083,20 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
     check_once : bool
         Compile the check of ``newton="once"`` steps (:func:`newton_once_holds`); ``False`` for a loop
         that will only run with ``max_newton > 1`` (the default Newton): 1 s less to compile.
-    lcp : bool
-        Kind ``"lti"``: every law component is a complementarity (``lb = 0``, ``ub = ∞`` at every step,
-        :attr:`~nonsmooth.laws.Law.is_complementarity`): the ``m > 1`` solve calls Lemke on the step's LCP
-        itself (:data:`~nonsmooth.methods.kernels.LCP_ONLY`), and the box VI's reduction is not compiled.
     """
     bounds = bounds or {}
     slots = {**user, **bounds, **{f"EVENT_{i:03d}": fn for i, fn in enumerate(events)}}
     scalar = scalar or kind == "lti_scalar"
     check_once = bool(check_once) or kind != "nonlinear"
-    lcp = bool(lcp) and kind == "lti"
     # The same function objects again (every simulate call of a model): the loop found for them before,
     # without reading and hashing their source files again (1.7 ms a call for the drill).
-    by_object = (kind, has_args, constant_G, scalar, tuple(dims), check_once, lcp,
+    by_object = (kind, has_args, constant_G, scalar, tuple(dims), check_once,
                  tuple(sorted((name, id(fn)) for name, fn in slots.items())))
     if by_object in _BY_OBJECT:
         return _BY_OBJECT[by_object][1]
     fns = {name: _as_numba(fn, name.removeprefix("USER_").lower()) for name, fn in slots.items()}
     keys = [(name, *_source_key(fn)) for name, fn in sorted(fns.items())]
-    h = hashlib.sha256(repr((kind, has_args, constant_G, scalar, tuple(dims), check_once, lcp, numba.__version__,
+    h = hashlib.sha256(repr((kind, has_args, constant_G, scalar, tuple(dims), check_once, numba.__version__,
                              [k[:2] for k in keys])).encode())
     h.update(_own_sources_digest())
     tag = h.hexdigest()[:20]
@@ -1115,9 +1111,6 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
              CHECK_ONCE=check_once, LLVM_OPT=1 if kind == "lti" else None,
              STACK_WORK=kind == "nonlinear" and 0 < min(dims) and max(dims) <= STACK_WORK_MAX,
              WORK_ARGUMENT=kind != "lti_scalar")
-    if lcp:  # the one-step solve's copy for complementarity laws (kernels' globals, LCP_ONLY set)
-        g["solve_box"] = _bind(kernels.solve_box.py_func, {**vars(kernels), "LCP_ONLY": True}, "solve_box", tag,
-                               cache, inline=True)
     if kind == "lti_scalar":
         plan = []
     elif kind == "lti":
@@ -1176,8 +1169,14 @@ def warm_up(loop, *example) -> float:
     if loop.overloads:  # not loop.signatures: that property costs ≈ 70 µs a call (a tenth of a short run's)
         return 0.0
     t0 = time.perf_counter()
-    with loop_compile(opt=getattr(loop, "py_func", loop).__globals__.get("LLVM_OPT")):
+    g = getattr(loop, "py_func", loop).__globals__
+    far = not g.get("SCALAR_STEP", True)
+    if far:
+        entry.start()
+    with loop_compile(opt=g.get("LLVM_OPT")):
         loop.compile(tuple(numba.typeof(a) for a in example))
+    if far:
+        entry.ensure()
     dt = time.perf_counter() - t0
     compile_time += dt
     return dt

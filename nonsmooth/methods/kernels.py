@@ -66,12 +66,6 @@ register_jitables()
 _box_lcp_map, _box_lcp_fill, _lemke = box_lcp_map, box_lcp_fill, lemke_kernel
 _lemke_affine = _inline(lemke_affine_kernel)
 _max_pivots = _inline(default_max_pivots)
-#: Whether :func:`solve_box` is compiled for complementarity laws only (every ``lb = 0``, ``ub = ∞``): Lemke
-#: on the step's LCP itself, as :func:`lemke_box` does for such bounds, without compiling the box VI's
-#: reduction (the diode bridge's first compile 15.0 / 13.5 / 13.5 → 10.8 / 10.5 / 10.4 s, alternated; its step
-#: unchanged, the rectifier's 225–249 → 209–211 ns: its many Lemke calls skip lemke_box). Set by
-#: :func:`nonsmooth.methods.compiled.specialise` (``lcp=True``) in the copy it binds into the loop.
-LCP_ONLY = False
 #: The crossing rule of user events, the same function the Python loops and the other methods call.
 crossed = _inline(_events.crossed)
 
@@ -413,8 +407,8 @@ def lemke_box(M, q, lb, ub, lcp, lcp_index, constant):
     ``lcp_index = [n, comp…]``, ``n = 0`` when empty): with ``constant`` (the same ``M`` and bounds on every
     call with these arrays) built on the first call only, else on every call and marked as no constant call's. A
     Lemke call on the rectifier's four diodes (two pivots): 986 ns with the reduction at every call,
-    446 ns kept, 308 ns as an LCP. Not inlined: one call into it from the loop, as into
-    ``lemke_box_kernel`` before it (first compile).
+    446 ns kept, 308 ns as an LCP. The loops call it through its C entry point
+    (:func:`nonsmooth.methods.entry.lemke_box_far`), compiled once per machine apart from them.
     """
     m = q.shape[0]
     lcp_form = True  # 0 ≤ z ⊥ w ≥ 0 already: the reduction is the identity (lemke's module docstring)
@@ -458,7 +452,7 @@ def solve_box(Ms, qs, lb, ub, lam, mode, first, counters, work, constant, size):
         if cached and (key[slot] == mcode or key[slot] == -2 - mcode):  # -2 - code: the mode's M_II is singular
             built = key[slot] == mcode
         else:  # not cached: this call's M, the operator in slot 0, marked as no mode's for a later constant call
-            built = mode_operator(Ms, lb, ub, mode, Z[slot], z0[slot], idx, A, R)
+            built = _entry.mode_operator_far(Ms, lb, ub, mode, Z[slot], z0[slot], idx, A, R)
             key[slot] = (mcode if built else -2 - mcode) if cached else -1
         # one call site of each (each site is compiled: inlined, or linked and code-generated again)
         ok = built and holds_by_operator(Ms, qs, lb, ub, mode, Z[slot], z0[slot], held, w, tol)
@@ -469,10 +463,8 @@ def solve_box(Ms, qs, lb, ub, lam, mode, first, counters, work, constant, size):
             counters[2] += 1
             return True, False, 0
     counters[3] += 1
-    if LCP_ONLY:  # a compile-time constant: a loop specialised for complementarity laws, whose problem is its LCP
-        z, code, pivots = lemke_lcp(Ms, qs)
-    else:
-        z, code, pivots = lemke_box(Ms, qs, lb, ub, lcp, lcp_index, constant)
+    code, pivots = _entry.lemke_box_far(Ms, qs, lb, ub, lcp, lcp_index, constant, held)
+    z = held
     if code != 0:
         return False, False, pivots
     for j in range(m):  # a loop, not lam[:] = z (whose shape check compiles numba's error formatting)
@@ -680,3 +672,6 @@ def gauss_solve(LU, X, n, r):
                 acc -= LU[col, k] * X[k, j]
             X[col, j] = acc / LU[col, col]
     return True
+
+
+from . import entry as _entry  # noqa: E402  (it calls lemke_box: imported after it)

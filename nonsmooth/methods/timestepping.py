@@ -412,22 +412,18 @@ def choose_loop(system, m, monotone, backend, backend_options, compiled) -> tupl
 # -- the compiled loop -------------------------------------------------------------------------------------
 
 
-def specialised_for(system, m: int, events: tuple = (), n: int = 0, max_newton: int = 0,
-                    lcp: bool | None = None) -> core.Specialised:
+def specialised_for(system, m: int, events: tuple = (), n: int = 0, max_newton: int = 0) -> core.Specialised:
     """The compiled loop (and tabulator, batch kernel) of ``system``'s model and events: built once per model.
 
     ``n``: the number of states; a nonlinear model's loop is compiled for ``(n, m)`` (0: for any).
     ``max_newton > 1``: the loop runs full Newton only and leaves out the check of single-linearisation
-    steps (0: unknown, the check is compiled). ``lcp``: whether the runs have complementarity laws only
-    (``None``: ``system``'s law says; a batch says for all its members); an LTI system's ``m > 1`` loop
-    is then the one compiled without the box VI's reduction.
+    steps (0: unknown, the check is compiled).
     """
     bounds = _numba_bounds(system.law)
     has_args = system.args is not None
     if system.is_linear:
-        lcp = system.law.is_complementarity if lcp is None else lcp
         return core.specialise("lti_scalar" if m == 1 else "lti", {}, has_args=has_args, bounds=bounds,
-                               events=events, dims=(n, 1) if m == 1 and n > 0 else (0, 0), lcp=lcp)
+                               events=events, dims=(n, 1) if m == 1 and n > 0 else (0, 0))
     return core.specialise("nonlinear", _model_functions(system), has_args=has_args,
                            constant_G=system._G_const is not None, bounds=bounds, events=events, scalar=m == 1,
                            dims=(n, m) if n > 0 else (0, 0), check_once=max_newton <= 1)

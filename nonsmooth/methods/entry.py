@@ -1,0 +1,297 @@
+r"""The ``m > 1`` solve's system-independent kernels as C entry points, compiled apart from the loops.
+
+numba compiles a jitted function together with every jitted function it calls: their code is linked
+into the caller's library and optimised and code-generated again with it. Lemke's method with the box
+VI's reduction (:func:`~nonsmooth.methods.kernels.lemke_box`) and a mode's affine map
+(:func:`~nonsmooth.methods.kernels.mode_operator`) do not depend on the system, yet they were compiled
+again inside every ``m > 1`` loop's first compile (≈ 5 s of the two-mass system's ≈ 12 s).
+
+Here each is a ``numba.cfunc`` of C arguments (the arrays' data pointers, then sizes:
+:data:`LEMKE_BOX`, :data:`MODE_OPERATOR`), compiled once per machine into numba's cache. A loop calls
+one through :func:`lemke_box_far` / :func:`mode_operator_far`, whose compiled form loads the entry's
+address from a C variable (``nonsmooth_<name>_entry``, declared in the loop's code and defined here by
+``llvmlite.binding.add_symbol``: an address resolved when a loop is linked or loaded from the cache,
+never a constant of the cached code) and calls it. A loop's compile therefore neither types nor
+code-generates them. Where the entries are not in the cache yet, :func:`start` compiles them in a
+second process while this one compiles the loop (the machines here have two cores), and :func:`ensure`
+loads them before the loop runs; a variable still empty makes the call return the entry's ``missing``
+value (the step then fails: never a call through a null pointer).
+
+From Python (the numpy reference loop) the ``_far`` functions call the kernels themselves: one source.
+The entries are named by the digest of :data:`SOURCES` (numba keys a cache on the cached function's own
+file only), so a change in the kernels compiles new entries instead of loading stale ones.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import subprocess
+import sys
+import types as pytypes
+import warnings
+
+import numba
+from llvmlite import binding as llvm
+from llvmlite import ir
+from numba import carray, types
+from numba.core import cgutils, sigutils
+from numba.core.caching import NullCache
+from numba.core.ccallback import CFunc
+from numba.extending import intrinsic, overload
+
+from . import kernels
+
+#: Source files whose change must recompile the entries: this one, the kernels, Lemke's module.
+SOURCES = (__file__, kernels.__file__, sys.modules[kernels.lemke_kernel.__module__].__file__)
+_DIGEST: list = []
+
+
+def _digest() -> str:
+    """The hash of :data:`SOURCES`, read once per process."""
+    if not _DIGEST:
+        h = hashlib.sha256()
+        for path in SOURCES:
+            with open(path, "rb") as fh:
+                h.update(fh.read())
+        _DIGEST.append(h.hexdigest()[:20])
+    return _DIGEST[0]
+
+
+def _caller(symbol: str, missing: int):
+    """A numba intrinsic ``call(args) → int64``: the C function whose address is in ``symbol``, on ``args``.
+
+    ``args`` is a tuple of C-contiguous arrays (passed as their data pointers) and integers or booleans
+    (passed as ``int64``), in the entry's order; ``missing`` is returned when the variable holds no address.
+    """
+
+    @intrinsic
+    def call(typingctx, args):
+        if not isinstance(args, types.BaseTuple):
+            return None
+        for a in args:
+            if isinstance(a, types.Array) and a.layout != "C":
+                return None
+            if not isinstance(a, (types.Array, types.Integer, types.Boolean)):
+                return None
+
+        def codegen(context, builder, signature, llargs):
+            i64 = ir.IntType(64)
+            values = cgutils.unpack_tuple(builder, llargs[0], len(args))
+            c_args = [context.make_array(ty)(context, builder, v).data if isinstance(ty, types.Array)
+                      else context.cast(builder, v, ty, types.int64) for ty, v in zip(args, values)]
+            fnty = ir.FunctionType(i64, [a.type for a in c_args])
+            cell = builder.module.globals.get(symbol)
+            if cell is None:
+                cell = ir.GlobalVariable(builder.module, fnty.as_pointer(), name=symbol)
+            fptr = builder.bitcast(builder.load(cell), fnty.as_pointer())
+            result = cgutils.alloca_once_value(builder, i64(missing))
+            with builder.if_then(builder.not_(cgutils.is_null(builder, fptr)), likely=True):
+                builder.store(builder.call(fptr, c_args), result)
+            return builder.load(result)
+
+        return types.int64(args), codegen
+
+    return call
+
+
+class Entry:
+    """One C entry point: its body (of C arguments), its C signature, the variable a loop reads its address from."""
+
+    def __init__(self, name: str, body, signature, missing: int):
+        self.name, self.body, self.signature, self.missing = name, body, signature, missing
+        self.symbol = f"nonsmooth_{name}_entry"
+        self.cell = ctypes.c_void_p(0)
+        llvm.add_symbol(self.symbol, ctypes.addressof(self.cell))
+        self.call = _caller(self.symbol, missing)
+        self.cfunc: CFunc | None = None
+        self.origin = ""
+
+    def __repr__(self):
+        return f"Entry({self.name!r}, loaded={self.cfunc is not None}, origin={self.origin!r})"
+
+    def new_cfunc(self) -> CFunc:
+        """numba's ``CFunc`` of the body (not compiled), named by :func:`_digest`, caching where numba can."""
+        fn = pytypes.FunctionType(self.body.__code__, self.body.__globals__, self.name)
+        fn.__qualname__ = f"{self.name}_entry__{_digest()}"
+        cf = CFunc(fn, sigutils.normalize_signature(self.signature), locals={}, options={})
+        try:
+            cf.enable_caching()
+        except RuntimeError:  # numba found no writable cache directory: compiled in every process
+            pass
+        return cf
+
+    def load(self, compile_here: bool, origin: str) -> bool:
+        """Load from the cache (or compile here, with ``compile_here``); whether the entry is loaded."""
+        if self.cfunc is not None:
+            return True
+        cf = self.new_cfunc()
+        if not compile_here and cf._cache.load_overload(cf._sig, cf._targetdescr.target_context) is None:
+            return False
+        cf.compile()  # from the cache when it is there (numba's CFunc.compile)
+        self.cfunc, self.cell.value = cf, cf.address
+        self.origin = "cache" if compile_here and cf.cache_hits else origin
+        return True
+
+    def address(self) -> int:
+        """The loaded entry's address (0 when not loaded)."""
+        return self.cell.value or 0
+
+
+#: The kernels inlined into the entries' bodies: one library each, code-generated once (the second process's
+#: compile 7.8 → 6.4 s).
+_lemke_box = numba.njit(inline="always")(kernels.lemke_box.py_func)
+_mode_operator = numba.njit(inline="always")(kernels.mode_operator.py_func)
+_F8P, _I8P, _I1P = types.CPointer(types.float64), types.CPointer(types.int64), types.CPointer(types.int8)
+#: Returned by the compiled :func:`lemke_box_far` when its entry is not loaded: not one of Lemke's codes.
+ENTRY_MISSING = 15
+#: :data:`LEMKE_BOX` returns ``pivots · CODE_SPAN + code`` (Lemke's codes are below it).
+CODE_SPAN = 16
+
+
+def _lemke_box_body(M_p, q_p, lb_p, ub_p, lcp_p, index_p, z_p, m, lcp_len, constant):
+    """``lemke_box`` on the arrays at these addresses, ``z`` written to ``z_p`` when solved: ``pivots·16 + code``."""
+    z, code, pivots = _lemke_box(carray(M_p, (m, m)), carray(q_p, m), carray(lb_p, m), carray(ub_p, m),
+                                       carray(lcp_p, lcp_len), carray(index_p, 1 + 2 * m), constant != 0)
+    if code == 0:
+        z_out = carray(z_p, m)
+        for j in range(m):
+            z_out[j] = z[j]
+    return pivots * CODE_SPAN + code
+
+
+def _mode_operator_body(M_p, lb_p, ub_p, guess_p, Z_p, z0_p, idx_p, A_p, R_p, m):
+    """``mode_operator`` on the arrays at these addresses: 1 when built, 0 when the mode cannot hold."""
+    built = _mode_operator(carray(M_p, (m, m)), carray(lb_p, m), carray(ub_p, m), carray(guess_p, m),
+                                  carray(Z_p, (m, m)), carray(z0_p, m), carray(idx_p, m), carray(A_p, (m, m)),
+                                  carray(R_p, (m, m + 1)))
+    return 1 if built else 0
+
+
+#: Lemke on the box VI (:func:`~nonsmooth.methods.kernels.lemke_box`).
+LEMKE_BOX = Entry("lemke_box", _lemke_box_body, types.int64(*[_F8P] * 5, _I8P, _F8P, *[types.int64] * 3),
+                  ENTRY_MISSING)
+#: A mode's affine map (:func:`~nonsmooth.methods.kernels.mode_operator`); 0 (not built) when missing.
+MODE_OPERATOR = Entry("mode_operator", _mode_operator_body,
+                      types.int64(*[_F8P] * 3, _I1P, _F8P, _F8P, _I8P, _F8P, _F8P, types.int64), 0)
+ENTRIES = (LEMKE_BOX, MODE_OPERATOR)
+
+_BUILDER: list = []  # the second process compiling the entries, while it runs
+#: What the second process runs.
+_BUILD_CODE = "from nonsmooth.methods import entry; entry.ensure()"
+#: Seconds :func:`ensure` waits for the second process before compiling the entries itself.
+BUILD_TIMEOUT = 600.0
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def _all_loaded(compile_here: bool, origin: str) -> bool:
+    return all([e.load(compile_here, origin) for e in ENTRIES])  # a list: every entry tried
+
+
+def start() -> None:
+    """Have the entries compiled: loaded from the cache when they are there, else compiled in a second process.
+
+    The second process (this interpreter running ``entry.ensure()``, with numba's cache directory and this
+    package on its path) runs while this one compiles a loop; :func:`ensure` waits for it. With one core,
+    or no cache to share, nothing is started and :func:`ensure` compiles the entries here.
+    """
+    if _BUILDER or _all_loaded(compile_here=False, origin="cache"):
+        return
+    if _cores() < 2 or isinstance(LEMKE_BOX.new_cfunc()._cache, NullCache):
+        return
+    import nonsmooth
+
+    env = dict(os.environ)
+    root = os.path.dirname(os.path.dirname(os.path.abspath(nonsmooth.__file__)))
+    env["PYTHONPATH"] = os.pathsep.join([root] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+    if numba.config.CACHE_DIR:
+        env["NUMBA_CACHE_DIR"] = numba.config.CACHE_DIR
+    try:
+        _BUILDER.append(subprocess.Popen([sys.executable, "-c", _BUILD_CODE], env=env, stdin=subprocess.DEVNULL,
+                                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
+    except OSError:  # no process could be started: ensure() compiles here
+        pass
+
+
+def ensure() -> None:
+    """Load the entries: as the second process compiled them, from the cache, or compiled here.
+
+    When the second process fails (or takes over :data:`BUILD_TIMEOUT`), the entries are compiled here and
+    a ``RuntimeWarning`` says why.
+    """
+    if _BUILDER:
+        proc = _BUILDER.pop()
+        try:
+            _, err = proc.communicate(timeout=BUILD_TIMEOUT)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
+            err = f"no result after {BUILD_TIMEOUT:g} s"
+        if proc.returncode == 0 and _all_loaded(compile_here=False, origin="second process"):
+            return
+        tail = (err or "").strip().splitlines()[-3:]
+        warnings.warn("the m > 1 solve's entry points were not compiled by the second process (exit code "
+                      f"{proc.returncode}: {' | '.join(tail) or 'no message'}); compiling them in this process",
+                      RuntimeWarning, stacklevel=2)
+    _all_loaded(compile_here=True, origin="this process")
+
+
+def origin() -> str:
+    """How this process obtained the entries: ``""`` (not yet), ``"cache"``, ``"second process"``, ``"this process"``.
+
+    Two words joined by ``" + "`` when the entries came two ways (one was cached, the other not).
+    """
+    return " + ".join(dict.fromkeys(e.origin for e in ENTRIES))
+
+
+def _contiguous(*arrays) -> bool:
+    return all(isinstance(a, types.Array) and a.layout == "C" for a in arrays)
+
+
+def lemke_box_far(M, q, lb, ub, lcp, lcp_index, constant, z):
+    """:func:`~nonsmooth.methods.kernels.lemke_box`, ``z`` written into ``z`` when solved: ``(code, pivots)``.
+
+    Compiled, it calls :data:`LEMKE_BOX` (code :data:`ENTRY_MISSING` when not loaded; arrays that are not
+    C-contiguous call the kernel itself, compiled with the caller); from Python, the kernel.
+    """
+    zz, code, pivots = kernels.lemke_box(M, q, lb, ub, lcp, lcp_index, constant)
+    if code == 0:
+        z[:] = zz
+    return code, pivots
+
+
+@overload(lemke_box_far, jit_options={"cache": True})
+def _lemke_box_far_compiled(M, q, lb, ub, lcp, lcp_index, constant, z):
+    if not _contiguous(M, q, lb, ub, lcp, lcp_index, z):
+        return lemke_box_far
+    call = LEMKE_BOX.call
+
+    def far(M, q, lb, ub, lcp, lcp_index, constant, z):
+        packed = call((M, q, lb, ub, lcp, lcp_index, z, q.shape[0], lcp.shape[0], constant))
+        return packed % CODE_SPAN, packed // CODE_SPAN
+
+    return far
+
+
+def mode_operator_far(M, lb, ub, guess, Z, z0, idx, A, R):
+    """:func:`~nonsmooth.methods.kernels.mode_operator` (compiled: through :data:`MODE_OPERATOR`, as above)."""
+    return kernels.mode_operator(M, lb, ub, guess, Z, z0, idx, A, R)
+
+
+@overload(mode_operator_far, jit_options={"cache": True})
+def _mode_operator_far_compiled(M, lb, ub, guess, Z, z0, idx, A, R):
+    if not _contiguous(M, lb, ub, guess, Z, z0, idx, A, R) or guess.dtype != types.int8:
+        return mode_operator_far
+    call = MODE_OPERATOR.call
+
+    def far(M, lb, ub, guess, Z, z0, idx, A, R):
+        return call((M, lb, ub, guess, Z, z0, idx, A, R, lb.shape[0])) != 0
+
+    return far

@@ -1,0 +1,179 @@
+"""Lemke's C entry point (nonsmooth.methods.entry): the same answers as the kernels, loaded safely, built aside."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numba
+import numpy as np
+import pytest
+
+import nonsmooth as ns
+from nonsmooth.errors import SolverError
+from nonsmooth.methods import entry, kernels
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@numba.njit
+def _far(M, q, lb, ub, lcp, lcp_index, constant, z):
+    return entry.lemke_box_far(M, q, lb, ub, lcp, lcp_index, constant, z)
+
+
+def _box_vi(rng, m, kind):
+    A = rng.standard_normal((m, m))
+    M = A @ A.T + 0.1 * np.eye(m)  # positive definite: one solution, which Lemke finds
+    q = rng.standard_normal(m)
+    if kind == "lcp":
+        lb, ub = np.zeros(m), np.full(m, np.inf)
+    else:
+        lb = np.where(rng.random(m) < 0.3, -np.inf, -rng.random(m))
+        ub = np.where(rng.random(m) < 0.3, np.inf, rng.random(m))
+    return M, q, lb, ub
+
+
+@pytest.mark.parametrize("kind", ["lcp", "box"])
+def test_the_compiled_call_through_the_entry_gives_the_kernels_answer_bit_for_bit(kind):
+    entry.ensure()
+    rng = np.random.default_rng(7)
+    for trial in range(40):
+        m = 2 + trial % 5
+        M, q, lb, ub = _box_vi(rng, m, kind)
+        for constant in (False, True):
+            work = kernels.box_work(m)
+            z = np.full(m, np.nan)
+            code, pivots = _far(M, q, lb, ub, work.lcp, work.lcp_index, constant, z)
+            ref = kernels.box_work(m)
+            z_ref, code_ref, pivots_ref = kernels.lemke_box(M, q, lb, ub, ref.lcp, ref.lcp_index, constant)
+            assert (code, pivots) == (code_ref, pivots_ref) and code == 0
+            assert np.array_equal(z, z_ref)
+            w = M @ z + q
+            assert np.all(z >= lb - 1e-9) and np.all(z <= ub + 1e-9)
+            assert np.all(w[z > lb + 1e-9] <= 1e-8) and np.all(w[z < ub - 1e-9] >= -1e-8)
+            if constant:  # the reduction kept: a second call with another q uses it and is still right
+                q2 = rng.standard_normal(m)
+                code, _ = _far(M, q2, lb, ub, work.lcp, work.lcp_index, constant, z)
+                z2, code2, _ = kernels.lemke_box(M, q2, lb, ub, kernels.box_work(m).lcp,
+                                                 kernels.box_work(m).lcp_index, False)
+                assert code == code2 == 0 and np.allclose(z, z2, rtol=0, atol=1e-12)
+
+
+@numba.njit
+def _mode_far(M, lb, ub, guess, Z, z0, idx, A, R):
+    return entry.mode_operator_far(M, lb, ub, guess, Z, z0, idx, A, R)
+
+
+def test_a_modes_operator_through_the_entry_is_the_kernels_bit_for_bit():
+    entry.ensure()
+    rng = np.random.default_rng(3)
+    built_some = singular_some = False
+    for trial in range(60):
+        m = 2 + trial % 4
+        M, _, lb, ub = _box_vi(rng, m, "box")
+        if trial % 7 == 0:
+            M[0, :] = M[:, 0] = 0.0  # M_II singular where component 0 is interior
+        guess = rng.integers(-1, 2, m).astype(np.int8)
+        outs = []
+        for fn in (_mode_far, kernels.mode_operator):
+            Z, z0 = np.full((m, m), np.nan), np.full(m, np.nan)
+            ok = fn(M, lb, ub, guess, Z, z0, np.zeros(m, np.int64), np.zeros((m, m)), np.zeros((m, m + 1)))
+            outs.append((bool(ok), Z, z0))
+        (ok, Z, z0), (ok_ref, Z_ref, z0_ref) = outs
+        assert ok == ok_ref
+        if ok:
+            built_some = True
+            assert np.array_equal(Z, Z_ref) and np.array_equal(z0, z0_ref)
+            q = rng.standard_normal(m)
+            z = Z @ q + z0  # the mode's equations hold at z: interior w = 0, fixed components at their bound
+            w = M @ z + q
+            interior = guess == 0
+            assert np.allclose(w[interior], 0.0, atol=1e-9)
+            assert np.array_equal(z[guess == -1], lb[guess == -1]) and np.array_equal(z[guess == 1], ub[guess == 1])
+        else:
+            singular_some = True
+    assert built_some and singular_some
+
+
+def test_a_loop_whose_entry_is_not_loaded_fails_instead_of_calling_a_null_pointer(monkeypatch):
+    from test_timestepping import _diode_bridge
+
+    system, x0, t_span = _diode_bridge(), [10.0, 0.0], (0.0, 2e-4)
+    good = ns.simulate(system, x0, t_span, h=1e-6, theta=0.5)  # compiles the loop and loads the entry
+    assert good.extras["loop"] == "compiled" and good.extras["lemke_calls"] > 0
+    assert all(e.address() != 0 for e in entry.ENTRIES)
+    M, q, lb, ub = _box_vi(np.random.default_rng(1), 3, "lcp")
+    work = kernels.box_work(3)
+    for e in entry.ENTRIES:
+        monkeypatch.setattr(e.cell, "value", None)
+    assert entry.LEMKE_BOX.address() == 0
+    assert _far(M, q, lb, ub, work.lcp, work.lcp_index, False, np.zeros(3))[0] == entry.ENTRY_MISSING
+    with pytest.raises(SolverError, match="no solution"):
+        ns.simulate(system, x0, t_span, h=1e-6, theta=0.5)
+
+
+def test_the_entry_is_named_by_the_digest_of_its_sources(tmp_path, monkeypatch):
+    """numba keys a cache on the cached function's own file only: the kernels' sources must rename the entry."""
+    copies = []
+    for i, path in enumerate(entry.SOURCES):
+        copy = tmp_path / f"{i}.py"
+        copy.write_bytes(Path(path).read_bytes())
+        copies.append(str(copy))
+    monkeypatch.setattr(entry, "SOURCES", tuple(copies))
+    monkeypatch.setattr(entry, "_DIGEST", [])
+    before = entry.LEMKE_BOX.new_cfunc()._pyfunc.__qualname__
+    assert before == f"lemke_box_entry__{entry._digest()}"
+    Path(copies[1]).write_text(Path(copies[1]).read_text() + "\n# a change in the kernels\n")
+    monkeypatch.setattr(entry, "_DIGEST", [])
+    assert entry.LEMKE_BOX.new_cfunc()._pyfunc.__qualname__ != before
+
+
+_BUILD_SCRIPT = """
+import json, sys, warnings
+import numpy as np
+from nonsmooth.methods import entry
+if sys.argv[1] == "fail":
+    entry._BUILD_CODE = "raise SystemExit(3)"
+entry.start()
+started = bool(entry._BUILDER)
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    entry.ensure()
+from nonsmooth.methods import kernels
+M = np.array([[2.0, 1.0], [1.0, 2.0]]); q = np.array([-1.0, 1.0])
+work = kernels.box_work(2)
+import numba
+far = numba.njit(lambda M, q, lb, ub, lcp, idx, z: entry.lemke_box_far(M, q, lb, ub, lcp, idx, False, z))
+z = np.zeros(2)
+code, _ = far(M, q, np.zeros(2), np.full(2, np.inf), work.lcp, work.lcp_index, z)
+print(json.dumps(dict(started=started, origin=entry.origin(), code=int(code), z=z.tolist(),
+                      warnings=[str(w.message) for w in caught])))
+"""
+
+
+def _build(tmp_path, how):
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba-cache"), "PYTHONPATH": str(ROOT)}
+    out = subprocess.run([sys.executable, "-c", _BUILD_SCRIPT, how], env=env, capture_output=True, text=True,
+                         cwd=tmp_path, timeout=600)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.skipif(entry._cores() < 2, reason="the entry is compiled aside only with a second core")
+def test_a_fresh_cache_builds_the_entry_in_a_second_process_then_loads_it(tmp_path):
+    first = _build(tmp_path, "ok")
+    assert first["started"] and first["origin"] == "second process" and not first["warnings"]
+    assert first["code"] == 0 and np.allclose(first["z"], [0.5, 0.0])  # z = (1/2, 0): w = (0, 3/2)
+    again = _build(tmp_path, "ok")  # the same cache: loaded, nothing started
+    assert not again["started"] and again["origin"] == "cache" and again["z"] == first["z"]
+
+
+@pytest.mark.skipif(entry._cores() < 2, reason="the entry is compiled aside only with a second core")
+def test_a_failing_second_process_is_reported_and_the_entry_compiled_here(tmp_path):
+    out = _build(tmp_path, "fail")
+    assert out["started"] and out["origin"] == "this process"
+    assert len(out["warnings"]) == 1 and "exit code 3" in out["warnings"][0]
+    assert out["code"] == 0 and np.allclose(out["z"], [0.5, 0.0])
