@@ -98,6 +98,67 @@ def test_a_modes_operator_through_the_entry_is_the_kernels_bit_for_bit():
     assert built_some and singular_some
 
 
+@numba.njit
+def _scalar_far(M, q, lb, ub, slb, sub, prev_z, prev_mode, first, scale):
+    return entry.scalar_branches_far(M, q, lb, ub, slb, sub, prev_z, prev_mode, first, scale)
+
+
+@numba.njit
+def _gauss_far(LU, X):
+    return entry.gauss_solve_far(LU, X)
+
+
+def test_the_scalar_branches_and_the_elimination_through_their_entries_are_the_kernels():
+    entry.ensure()
+    rng = np.random.default_rng(11)
+    counts = set()
+    for trial in range(200):  # non-monotone scalar steps (M < 0, static intervals): up to three branch points
+        M, q = rng.choice([-1.0, 0.0, 1.0]) * rng.random(), rng.standard_normal()
+        lb, ub = -rng.random(), rng.random()
+        slb, sub = (lb, ub) if trial % 3 else (lb - rng.random(), ub + rng.random())
+        args = (M, q, lb, ub, slb, sub, rng.standard_normal(), np.int8(rng.integers(-1, 2)), bool(trial % 2), 1.0)
+        got, ref = _scalar_far(*args), kernels.scalar_branches(*args)
+        assert got[0] == ref[0] and (got[0] == 0 or got[1] == ref[1])
+        counts.add(int(got[0]))
+    assert {1, 2} <= counts  # the mode policy chose among several branch points
+    for n in (1, 2, 4, 7):
+        A = rng.standard_normal((n, n)) + n * np.eye(n)
+        B = rng.standard_normal((n, 3))
+        LU, X = A.copy(), B.copy()
+        LU_ref, X_ref = A.copy(), B.copy()
+        assert _gauss_far(LU, X) and kernels.gauss_solve_inplace(LU_ref, X_ref)
+        assert np.array_equal(X, X_ref) and np.allclose(A @ X, B, atol=1e-12)
+    assert not _gauss_far(np.zeros((3, 3)), np.ones((3, 1)))  # singular
+
+
+@pytest.mark.parametrize("case", ["lti m=1", "lti m>1", "nonlinear m=1", "nonlinear m>1"])
+def test_every_loop_runs_on_the_entries_it_declares_alone(case, monkeypatch):
+    """A loop calling an entry that :func:`entry.used_by` does not name for it would fail once only those are loaded."""
+    import numba_models
+
+    from nonsmooth.registry import get_problem
+
+    from test_timestepping import _diode_bridge
+
+    runs = {
+        "lti m=1": (get_problem("watt"), dict(t_span=(0.0, 2.0), h=1e-3), True, True),
+        "lti m>1": (_diode_bridge(), dict(x0=[10.0, 0.0], t_span=(0.0, 2e-4), h=1e-6, theta=0.5), False, True),
+        "nonlinear m=1": (get_problem("drill", c=0.7), dict(t_span=(0.0, 2.0), h=1e-3), True, False),
+        "nonlinear m>1": (ns.NonlinearSystem(numba_models.f_coupled, [[0.0, 0.0], [-1.0, 0.0], [0.0, 0.0], [0.0, -1.0]],
+                                             numba_models.g_velocities, ns.Relay(-0.3, 0.3), args=[0.5, 0.05]),
+                          dict(x0=[1.2, 0.0, -0.4, 0.3], t_span=(0.0, 3.0), h=1e-2), False, False),
+    }
+    system, options, scalar, linear = runs[case]
+    before = ns.simulate(system, **options)
+    assert before.extras["loop"] == "compiled"
+    declared = entry.used_by(scalar, linear)
+    for e in entry.ENTRIES:
+        if e not in declared:
+            monkeypatch.setattr(e.cell, "value", None)
+    alone = ns.simulate(system, **options)
+    assert np.array_equal(before.x, alone.x) and np.array_equal(before.lam, alone.lam)
+
+
 def test_a_loop_whose_entry_is_not_loaded_fails_instead_of_calling_a_null_pointer(monkeypatch):
     from test_timestepping import _diode_bridge
 

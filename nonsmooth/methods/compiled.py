@@ -1170,13 +1170,11 @@ def warm_up(loop, *example) -> float:
         return 0.0
     t0 = time.perf_counter()
     g = getattr(loop, "py_func", loop).__globals__
-    far = not g.get("SCALAR_STEP", True)
-    if far:
-        entry.start()
+    entries = entry.used_by(g["SCALAR_STEP"], g["LINEAR"])
+    entry.start(entries)  # compiled in a second process meanwhile, if not in the cache
     with loop_compile(opt=g.get("LLVM_OPT")):
         loop.compile(tuple(numba.typeof(a) for a in example))
-    if far:
-        entry.ensure()
+    entry.ensure(entries)
     dt = time.perf_counter() - t0
     compile_time += dt
     return dt

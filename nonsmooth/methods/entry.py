@@ -33,6 +33,7 @@ import types as pytypes
 import warnings
 
 import numba
+import numpy as np
 from llvmlite import binding as llvm
 from llvmlite import ir
 from numba import carray, types
@@ -59,11 +60,13 @@ def _digest() -> str:
     return _DIGEST[0]
 
 
-def _caller(symbol: str, missing: int):
+def _caller(symbol: str, missing: int, out: bool = False):
     """A numba intrinsic ``call(args) → int64``: the C function whose address is in ``symbol``, on ``args``.
 
-    ``args`` is a tuple of C-contiguous arrays (passed as their data pointers) and integers or booleans
-    (passed as ``int64``), in the entry's order; ``missing`` is returned when the variable holds no address.
+    ``args`` is a tuple of C-contiguous arrays (passed as their data pointers), floats (as ``double``) and
+    integers or booleans (as ``int64``), in the entry's order; ``missing`` is returned when the variable
+    holds no address. With ``out``, a pointer to a ``double`` in the caller's frame is passed last and
+    ``call`` returns ``(int64, float64)``: the result and that double (NaN when missing).
     """
 
     @intrinsic
@@ -73,14 +76,18 @@ def _caller(symbol: str, missing: int):
         for a in args:
             if isinstance(a, types.Array) and a.layout != "C":
                 return None
-            if not isinstance(a, (types.Array, types.Integer, types.Boolean)):
+            if not isinstance(a, (types.Array, types.Integer, types.Boolean, types.Float)):
                 return None
 
         def codegen(context, builder, signature, llargs):
             i64 = ir.IntType(64)
             values = cgutils.unpack_tuple(builder, llargs[0], len(args))
             c_args = [context.make_array(ty)(context, builder, v).data if isinstance(ty, types.Array)
-                      else context.cast(builder, v, ty, types.int64) for ty, v in zip(args, values)]
+                      else context.cast(builder, v, ty, types.float64 if isinstance(ty, types.Float) else types.int64)
+                      for ty, v in zip(args, values)]
+            if out:
+                extra = cgutils.alloca_once_value(builder, ir.Constant(ir.DoubleType(), float("nan")))
+                c_args.append(extra)
             fnty = ir.FunctionType(i64, [a.type for a in c_args])
             cell = builder.module.globals.get(symbol)
             if cell is None:
@@ -89,9 +96,11 @@ def _caller(symbol: str, missing: int):
             result = cgutils.alloca_once_value(builder, i64(missing))
             with builder.if_then(builder.not_(cgutils.is_null(builder, fptr)), likely=True):
                 builder.store(builder.call(fptr, c_args), result)
-            return builder.load(result)
+            if not out:
+                return builder.load(result)
+            return context.make_tuple(builder, signature.return_type, [builder.load(result), builder.load(extra)])
 
-        return types.int64(args), codegen
+        return (types.Tuple((types.int64, types.float64)) if out else types.int64)(args), codegen
 
     return call
 
@@ -99,12 +108,12 @@ def _caller(symbol: str, missing: int):
 class Entry:
     """One C entry point: its body (of C arguments), its C signature, the variable a loop reads its address from."""
 
-    def __init__(self, name: str, body, signature, missing: int):
+    def __init__(self, name: str, body, signature, missing: int, out: bool = False):
         self.name, self.body, self.signature, self.missing = name, body, signature, missing
         self.symbol = f"nonsmooth_{name}_entry"
         self.cell = ctypes.c_void_p(0)
         llvm.add_symbol(self.symbol, ctypes.addressof(self.cell))
-        self.call = _caller(self.symbol, missing)
+        self.call = _caller(self.symbol, missing, out)
         self.cfunc: CFunc | None = None
         self.origin = ""
 
@@ -140,9 +149,10 @@ class Entry:
 
 
 #: The kernels inlined into the entries' bodies: one library each, code-generated once (the second process's
-#: compile 7.8 → 6.4 s).
-_lemke_box = numba.njit(inline="always")(kernels.lemke_box.py_func)
-_mode_operator = numba.njit(inline="always")(kernels.mode_operator.py_func)
+#: compile of the first two 7.8 → 6.4 s).
+_lemke_box, _mode_operator, _scalar_branches, _gauss_solve_inplace = (
+    numba.njit(inline="always")(fn.py_func) for fn in (kernels.lemke_box, kernels.mode_operator,
+                                                        kernels.scalar_branches, kernels.gauss_solve_inplace))
 _F8P, _I8P, _I1P = types.CPointer(types.float64), types.CPointer(types.int64), types.CPointer(types.int8)
 #: Returned by the compiled :func:`lemke_box_far` when its entry is not loaded: not one of Lemke's codes.
 ENTRY_MISSING = 15
@@ -169,17 +179,43 @@ def _mode_operator_body(M_p, lb_p, ub_p, guess_p, Z_p, z0_p, idx_p, A_p, R_p, m)
     return 1 if built else 0
 
 
+def _scalar_branches_body(M, q, lb, ub, slb, sub, prev_z, prev_mode, first, scale, z_p):
+    """``scalar_branches``: the count of branch points, the one kept written to ``z_p``."""
+    count, z = _scalar_branches(M, q, lb, ub, slb, sub, prev_z, np.int8(prev_mode), first != 0, scale)
+    z_p[0] = z
+    return count
+
+
+def _gauss_solve_body(LU_p, X_p, n, r):
+    """``gauss_solve_inplace`` on the ``n × n`` and ``n × r`` arrays at these addresses: 1 when solved, else 0."""
+    return 1 if _gauss_solve_inplace(carray(LU_p, (n, n)), carray(X_p, (n, r))) else 0
+
+
 #: Lemke on the box VI (:func:`~nonsmooth.methods.kernels.lemke_box`).
 LEMKE_BOX = Entry("lemke_box", _lemke_box_body, types.int64(*[_F8P] * 5, _I8P, _F8P, *[types.int64] * 3),
                   ENTRY_MISSING)
 #: A mode's affine map (:func:`~nonsmooth.methods.kernels.mode_operator`); 0 (not built) when missing.
 MODE_OPERATOR = Entry("mode_operator", _mode_operator_body,
                       types.int64(*[_F8P] * 3, _I1P, _F8P, _F8P, _I8P, _F8P, _F8P, types.int64), 0)
-ENTRIES = (LEMKE_BOX, MODE_OPERATOR)
+#: The scalar step's branch points and mode policy (:func:`~nonsmooth.methods.kernels.scalar_branches`);
+#: count 0 (no solution) when missing.
+SCALAR_BRANCHES = Entry("scalar_branches", _scalar_branches_body,
+                        types.int64(*[types.float64] * 7, types.int64, types.int64, types.float64, _F8P), 0, out=True)
+#: Elimination with partial pivoting (:func:`~nonsmooth.methods.kernels.gauss_solve_inplace`); 0 (singular)
+#: when missing.
+GAUSS = Entry("gauss_solve", _gauss_solve_body, types.int64(_F8P, _F8P, types.int64, types.int64), 0)
+ENTRIES = (LEMKE_BOX, MODE_OPERATOR, SCALAR_BRANCHES, GAUSS)
+
+
+def used_by(scalar: bool, linear: bool) -> tuple:
+    """The entries a loop calls: its scalar or its ``m > 1`` solve's, and for Newton steps the elimination."""
+    solve = (SCALAR_BRANCHES,) if scalar else (LEMKE_BOX, MODE_OPERATOR)
+    return solve if linear else solve + (GAUSS,)
+
 
 _BUILDER: list = []  # the second process compiling the entries, while it runs
-#: What the second process runs.
-_BUILD_CODE = "from nonsmooth.methods import entry; entry.ensure()"
+#: What the second process runs (the entries' names follow as its arguments).
+_BUILD_CODE = "import sys; from nonsmooth.methods import entry; entry.ensure(entry.named(sys.argv[1:]))"
 #: Seconds :func:`ensure` waits for the second process before compiling the entries itself.
 BUILD_TIMEOUT = 600.0
 
@@ -191,18 +227,24 @@ def _cores() -> int:
         return os.cpu_count() or 1
 
 
-def _all_loaded(compile_here: bool, origin: str) -> bool:
-    return all([e.load(compile_here, origin) for e in ENTRIES])  # a list: every entry tried
+def named(names) -> tuple:
+    """The entries of these names."""
+    by_name = {e.name: e for e in ENTRIES}
+    return tuple(by_name[name] for name in names)
 
 
-def start() -> None:
-    """Have the entries compiled: loaded from the cache when they are there, else compiled in a second process.
+def _all_loaded(entries, compile_here: bool, origin: str) -> bool:
+    return all([e.load(compile_here, origin) for e in entries])  # a list: every entry tried
 
-    The second process (this interpreter running ``entry.ensure()``, with numba's cache directory and this
+
+def start(entries=ENTRIES) -> None:
+    """Have ``entries`` compiled: loaded from the cache when they are there, else compiled in a second process.
+
+    The second process (this interpreter running ``entry.ensure``, with numba's cache directory and this
     package on its path) runs while this one compiles a loop; :func:`ensure` waits for it. With one core,
     or no cache to share, nothing is started and :func:`ensure` compiles the entries here.
     """
-    if _BUILDER or _all_loaded(compile_here=False, origin="cache"):
+    if _BUILDER or _all_loaded(entries, compile_here=False, origin="cache"):
         return
     if _cores() < 2 or isinstance(LEMKE_BOX.new_cfunc()._cache, NullCache):
         return
@@ -214,14 +256,15 @@ def start() -> None:
     if numba.config.CACHE_DIR:
         env["NUMBA_CACHE_DIR"] = numba.config.CACHE_DIR
     try:
-        _BUILDER.append(subprocess.Popen([sys.executable, "-c", _BUILD_CODE], env=env, stdin=subprocess.DEVNULL,
-                                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
+        _BUILDER.append(subprocess.Popen([sys.executable, "-c", _BUILD_CODE, *(e.name for e in entries)], env=env,
+                                         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                         stderr=subprocess.PIPE, text=True))
     except OSError:  # no process could be started: ensure() compiles here
         pass
 
 
-def ensure() -> None:
-    """Load the entries: as the second process compiled them, from the cache, or compiled here.
+def ensure(entries=ENTRIES) -> None:
+    """Load ``entries``: as the second process compiled them, from the cache, or compiled here.
 
     When the second process fails (or takes over :data:`BUILD_TIMEOUT`), the entries are compiled here and
     a ``RuntimeWarning`` says why.
@@ -234,21 +277,21 @@ def ensure() -> None:
             proc.kill()
             proc.communicate()
             err = f"no result after {BUILD_TIMEOUT:g} s"
-        if proc.returncode == 0 and _all_loaded(compile_here=False, origin="second process"):
+        if proc.returncode == 0 and _all_loaded(entries, compile_here=False, origin="second process"):
             return
         tail = (err or "").strip().splitlines()[-3:]
         warnings.warn("the m > 1 solve's entry points were not compiled by the second process (exit code "
                       f"{proc.returncode}: {' | '.join(tail) or 'no message'}); compiling them in this process",
                       RuntimeWarning, stacklevel=2)
-    _all_loaded(compile_here=True, origin="this process")
+    _all_loaded(entries, compile_here=True, origin="this process")
 
 
-def origin() -> str:
-    """How this process obtained the entries: ``""`` (not yet), ``"cache"``, ``"second process"``, ``"this process"``.
+def origin(entries=ENTRIES) -> str:
+    """How this process obtained ``entries``: ``""`` (not yet), ``"cache"``, ``"second process"``, ``"this process"``.
 
-    Two words joined by ``" + "`` when the entries came two ways (one was cached, the other not).
+    Joined by ``" + "`` when they came different ways (one was cached, another not).
     """
-    return " + ".join(dict.fromkeys(e.origin for e in ENTRIES))
+    return " + ".join(dict.fromkeys(e.origin for e in entries))
 
 
 def _contiguous(*arrays) -> bool:
@@ -293,5 +336,37 @@ def _mode_operator_far_compiled(M, lb, ub, guess, Z, z0, idx, A, R):
 
     def far(M, lb, ub, guess, Z, z0, idx, A, R):
         return call((M, lb, ub, guess, Z, z0, idx, A, R, lb.shape[0])) != 0
+
+    return far
+
+
+def scalar_branches_far(M, q, lb, ub, slb, sub, prev_z, prev_mode, first, scale):
+    """:func:`~nonsmooth.methods.kernels.scalar_branches` (compiled: through :data:`SCALAR_BRANCHES`)."""
+    return kernels.scalar_branches(M, q, lb, ub, slb, sub, prev_z, prev_mode, first, scale)
+
+
+@overload(scalar_branches_far, jit_options={"cache": True})
+def _scalar_branches_far_compiled(M, q, lb, ub, slb, sub, prev_z, prev_mode, first, scale):
+    call = SCALAR_BRANCHES.call
+
+    def far(M, q, lb, ub, slb, sub, prev_z, prev_mode, first, scale):
+        return call((M, q, lb, ub, slb, sub, prev_z, prev_mode, first, scale))
+
+    return far
+
+
+def gauss_solve_far(LU, X):
+    """:func:`~nonsmooth.methods.kernels.gauss_solve_inplace` (compiled: through :data:`GAUSS`)."""
+    return kernels.gauss_solve_inplace(LU, X)
+
+
+@overload(gauss_solve_far, jit_options={"cache": True})
+def _gauss_solve_far_compiled(LU, X):
+    if not _contiguous(LU, X) or LU.dtype != types.float64 or X.dtype != types.float64:
+        return gauss_solve_far
+    call = GAUSS.call
+
+    def far(LU, X):
+        return call((LU, X, LU.shape[0], X.shape[1])) != 0
 
     return far

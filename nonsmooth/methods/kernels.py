@@ -362,7 +362,7 @@ def solve_scalar(M, q, lb, ub, slb, sub, prev_z, prev_mode, first, scale):
         z = min(max(-q / M, lb), ub)
         amb = False
     else:
-        count, z = scalar_branches(M, q, lb, ub, slb, sub, prev_z, prev_mode, first, scale)
+        count, z = _entry.scalar_branches_far(M, q, lb, ub, slb, sub, prev_z, prev_mode, first, scale)
         if count == 0:
             return False, prev_z, prev_mode, False, np.inf
         amb = count > 1
@@ -597,7 +597,7 @@ def solve_dense(A, X, n, r):
                 return True
     if n == 2 or n == 3:
         return gauss_by_copy(A, X, n, r)
-    return gauss_solve(A, X, n, r)
+    return _entry.gauss_solve_far(A, X)
 
 
 @_inline
@@ -615,7 +615,7 @@ def gauss_by_copy(A, X, n, r):
             LU[i, j] = A[i, j]
         for j in range(r):
             B[i, j] = X[i, j]
-    if not gauss_solve_inplace(LU, B):
+    if not _entry.gauss_solve_far(LU, B):
         return False
     for i in range(n):
         for j in range(r):

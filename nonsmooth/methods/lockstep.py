@@ -442,7 +442,7 @@ def kernel(n: int, shared: bool, lanes: int | None = None):
         tag = digest.hexdigest()[:20]
         g = dict(globals())
         g.update(LANES=lanes, NSTATE=n, N_SQUARED=n * n, SHARED=bool(shared), COL=layout(n), WIDTH=width,
-                 STACK_LANES=key[3])
+                 STACK_LANES=key[3], SCALAR_STEP=True, LINEAR=True)  # the entries it calls (compiled.warm_up)
         for name in ("leave", "store_record", "last_step_free", "last_step_update"):
             g[name] = core._bind(globals()[name], g, name, tag, cache=True)
         g["free_state"] = core._bind(free_state, g, "free_state", tag, cache=True, inline=True)
