@@ -1163,7 +1163,9 @@ def warm_up(loop, *example) -> float:
     """Compile (or load) ``loop`` for the example arguments' types; returns the seconds it took.
 
     Compiled in :func:`~nonsmooth.methods.compiling.loop_compile`, at the LLVM level its specialisation chose
-    (:data:`LLVM_OPT`; ``None``: the process's).
+    (:data:`LLVM_OPT`; ``None``: the process's). The entry points the loop calls
+    (:func:`nonsmooth.methods.entry.used_by`: its ``SCALAR_STEP`` and ``LINEAR``) are loaded before it
+    returns — compiled meanwhile in a second process when they are not in the cache.
     """
     global compile_time
     if loop.overloads:  # not loop.signatures: that property costs ≈ 70 µs a call (a tenth of a short run's)

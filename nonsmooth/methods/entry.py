@@ -1,21 +1,28 @@
-r"""The ``m > 1`` solve's system-independent kernels as C entry points, compiled apart from the loops.
+r"""The step's system-independent kernels as C entry points, compiled once per machine apart from the loops.
 
 numba compiles a jitted function together with every jitted function it calls: their code is linked
-into the caller's library and optimised and code-generated again with it. Lemke's method with the box
-VI's reduction (:func:`~nonsmooth.methods.kernels.lemke_box`) and a mode's affine map
-(:func:`~nonsmooth.methods.kernels.mode_operator`) do not depend on the system, yet they were compiled
-again inside every ``m > 1`` loop's first compile (≈ 5 s of the two-mass system's ≈ 12 s).
+into the caller's library and optimised and code-generated again with it. Four kernels of a step do
+not depend on the system — Lemke's method on the box VI (:func:`~nonsmooth.methods.kernels.lemke_box`,
+with the reduction to an LCP), a mode's affine map (:func:`~nonsmooth.methods.kernels.mode_operator`),
+the scalar step's branch points and mode policy (:func:`~nonsmooth.methods.kernels.scalar_branches`)
+and elimination with pivoting (:func:`~nonsmooth.methods.kernels.gauss_solve_inplace`) — yet each was
+compiled again inside every loop that calls it (Lemke's chain ≈ 4.5 s of the two-mass loop's 12–14 s).
 
-Here each is a ``numba.cfunc`` of C arguments (the arrays' data pointers, then sizes:
-:data:`LEMKE_BOX`, :data:`MODE_OPERATOR`), compiled once per machine into numba's cache. A loop calls
-one through :func:`lemke_box_far` / :func:`mode_operator_far`, whose compiled form loads the entry's
-address from a C variable (``nonsmooth_<name>_entry``, declared in the loop's code and defined here by
-``llvmlite.binding.add_symbol``: an address resolved when a loop is linked or loaded from the cache,
-never a constant of the cached code) and calls it. A loop's compile therefore neither types nor
-code-generates them. Where the entries are not in the cache yet, :func:`start` compiles them in a
-second process while this one compiles the loop (the machines here have two cores), and :func:`ensure`
-loads them before the loop runs; a variable still empty makes the call return the entry's ``missing``
-value (the step then fails: never a call through a null pointer).
+Here each is a ``numba.cfunc`` of C arguments (data pointers, scalars, sizes: :data:`LEMKE_BOX`,
+:data:`MODE_OPERATOR`, :data:`SCALAR_BRANCHES`, :data:`GAUSS`), compiled once per machine into numba's
+cache. A loop calls one through its ``_far`` function (:func:`lemke_box_far`, …), whose compiled form
+loads the entry's address from a C variable (``nonsmooth_<name>_entry``, declared in the loop's code
+and defined here by ``llvmlite.binding.add_symbol``: an address resolved when a loop is linked or
+loaded from the cache, never a constant of the cached code) and calls it. A loop's compile therefore
+neither types nor code-generates them. Where the entries a loop calls (:func:`used_by`) are not in the
+cache yet, :func:`start` compiles them in a second process while this one compiles the loop (the
+machines here have two cores), and :func:`ensure` loads them before the loop runs. A variable still
+empty makes the call return the entry's ``missing`` value — the step then fails (no solution, a
+singular matrix), never calls through a null pointer.
+
+First compiles, each process with an empty cache, alternated with the code before (docs/performance.md):
+the two-mass system (general ``m > 1`` LTI loop) 11.8 / 12.2 → 7.1 / 7.2 s, the diode bridge 8.9 → 7.1 s,
+the drill 9.3 / 10.2 → 7.7 / 7.6 s, a nonlinear ``m = 2`` system 17.0 / 17.2 → 9.8 / 9.9 s.
 
 From Python (the numpy reference loop) the ``_far`` functions call the kernels themselves: one source.
 The entries are named by the digest of :data:`SOURCES` (numba keys a cache on the cached function's own

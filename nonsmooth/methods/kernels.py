@@ -21,6 +21,10 @@ with per component the branches ``z = lb, w ≥ 0`` (mode ``LOWER``),
   an affine map of ``q``, cached per mode when ``M`` is constant; then
   :func:`holds_by_operator` verifies the branch conditions), and Lemke's method
   on the box VI when the guess fails.
+* The system-independent kernels a step may call — :func:`lemke_box`, :func:`mode_operator`,
+  :func:`scalar_branches`, :func:`gauss_solve_inplace` — the compiled loops call through C entry points
+  compiled once per machine apart from them (:mod:`nonsmooth.methods.entry`: a loop's first compile
+  neither types nor code-generates them); from Python the same functions are called directly.
 * :func:`residual_from` — the one residual of every loop: per component the
   distance to its nearest branch (:func:`branch_distance`), divided by ``scale + ‖q‖∞``
   (:func:`problem_size`; for a monotone law it vanishes exactly where
@@ -59,10 +63,9 @@ _inline = numba.njit(cache=True, inline="always")
 register_jitables()
 #: Lemke's kernels as numba jitables, each compiled once, with the first function that calls it — except
 #: ``lemke_affine_kernel`` and the pivot cap, inlined: numba re-optimises and code-generates the code of every
-#: library a library links, so each level of calls between the loop and ``lemke_kernel`` compiles it once
-#: more (the loop → ``lemke_box`` → ``lemke_affine_kernel`` → ``lemke_kernel`` chain, and ``mode_operator`` →
-#: ``gauss_solve_inplace``, code-generated 45 896 lines of LLVM IR for the two-mass system's loop; one level
-#: less in each, 27 463).
+#: library a library links, so each level of calls between the caller and ``lemke_kernel`` compiles it once
+#: more. (The caller is :mod:`~nonsmooth.methods.entry`'s Lemke entry, compiled once per machine; before it,
+#: every ``m > 1`` loop.)
 _box_lcp_map, _box_lcp_fill, _lemke = box_lcp_map, box_lcp_fill, lemke_kernel
 _lemke_affine = _inline(lemke_affine_kernel)
 _max_pivots = _inline(default_max_pivots)
@@ -557,8 +560,11 @@ def solve_dense(A, X, n, r):
     a chain of them, 36 ns by cofactors). Otherwise, and for every other ``n``, :func:`gauss_solve`
     (partial pivoting). ``A`` is work space: it holds no factorisation afterwards.
 
-    Inlined: ``n`` is a compile-time constant where the loop is compiled for its dimensions, so only
-    one branch remains.
+    ``A`` is ``n × n`` and ``X`` ``n × r`` (the whole arrays). Inlined: ``n`` is a compile-time constant
+    where the loop is compiled for its dimensions, so only one branch remains; for ``n > 3`` the compiled
+    loops call the elimination's entry point (:func:`nonsmooth.methods.entry.gauss_solve_far`: not compiled
+    into each loop; a nonlinear ``m = 2``, ``n = 4`` system's first compile 10.5 → 9.8 s, its step 836–908 →
+    773–805 ns, alternated).
     """
     if n == 3:
         a00, a01, a02 = A[0, 0], A[0, 1], A[0, 2]
