@@ -198,11 +198,11 @@ import numpy as np
 from nonsmooth.methods import entry
 if sys.argv[1] == "fail":
     entry._BUILD_CODE = "raise SystemExit(3)"
-entry.start()
+entry.start((entry.GAUSS,) if sys.argv[1] == "other" else entry.ENTRIES)
 started = bool(entry._BUILDER)
 with warnings.catch_warnings(record=True) as caught:
     warnings.simplefilter("always")
-    entry.ensure()
+    entry.ensure((entry.GAUSS, entry.LEMKE_BOX) if sys.argv[1] == "other" else entry.ENTRIES)
 from nonsmooth.methods import kernels
 M = np.array([[2.0, 1.0], [1.0, 2.0]]); q = np.array([-1.0, 1.0])
 work = kernels.box_work(2)
@@ -210,7 +210,8 @@ import numba
 far = numba.njit(lambda M, q, lb, ub, lcp, idx, z: entry.lemke_box_far(M, q, lb, ub, lcp, idx, False, z))
 z = np.zeros(2)
 code, _ = far(M, q, np.zeros(2), np.full(2, np.inf), work.lcp, work.lcp_index, z)
-print(json.dumps(dict(started=started, origin=entry.origin(), code=int(code), z=z.tolist(),
+origin = entry.origin((entry.GAUSS, entry.LEMKE_BOX))
+print(json.dumps(dict(started=started, origin=origin, code=int(code), z=z.tolist(),
                       warnings=[str(w.message) for w in caught])))
 """
 
@@ -237,4 +238,12 @@ def test_a_failing_second_process_is_reported_and_the_entry_compiled_here(tmp_pa
     out = _build(tmp_path, "fail")
     assert out["started"] and out["origin"] == "this process"
     assert len(out["warnings"]) == 1 and "exit code 3" in out["warnings"][0]
+    assert out["code"] == 0 and np.allclose(out["z"], [0.5, 0.0])
+
+
+@pytest.mark.skipif(entry._cores() < 2, reason="the entry is compiled aside only with a second core")
+def test_entries_the_second_process_was_not_asked_for_are_compiled_here_without_a_warning(tmp_path):
+    """Another thread's start for other entries: the process did its job; what it did not build is built here."""
+    out = _build(tmp_path, "other")
+    assert out["started"] and out["origin"] == "second process + this process" and not out["warnings"]
     assert out["code"] == 0 and np.allclose(out["z"], [0.5, 0.0])

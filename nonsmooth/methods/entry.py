@@ -36,6 +36,7 @@ import hashlib
 import os
 import subprocess
 import sys
+import threading
 import types as pytypes
 import warnings
 
@@ -220,7 +221,8 @@ def used_by(scalar: bool, linear: bool) -> tuple:
     return solve if linear else solve + (GAUSS,)
 
 
-_BUILDER: list = []  # the second process compiling the entries, while it runs
+_BUILDER: list = []  # (the second process, the entries it compiles) while it runs
+_LOCK = threading.RLock()  # start and ensure from several threads: one second process, one load per entry
 #: What the second process runs (the entries' names follow as its arguments).
 _BUILD_CODE = "import sys; from nonsmooth.methods import entry; entry.ensure(entry.named(sys.argv[1:]))"
 #: Seconds :func:`ensure` waits for the second process before compiling the entries itself.
@@ -251,10 +253,15 @@ def start(entries=ENTRIES) -> None:
     package on its path) runs while this one compiles a loop; :func:`ensure` waits for it. With one core,
     or no cache to share, nothing is started and :func:`ensure` compiles the entries here.
     """
-    if _BUILDER or _all_loaded(entries, compile_here=False, origin="cache"):
-        return
-    if _cores() < 2 or isinstance(LEMKE_BOX.new_cfunc()._cache, NullCache):
-        return
+    with _LOCK:
+        if _BUILDER or _all_loaded(entries, compile_here=False, origin="cache"):
+            return
+        if _cores() < 2 or getattr(sys, "frozen", False) or isinstance(LEMKE_BOX.new_cfunc()._cache, NullCache):
+            return  # (a frozen application's executable is not an interpreter)
+        _start_builder(entries)
+
+
+def _start_builder(entries) -> None:
     import nonsmooth
 
     env = dict(os.environ)
@@ -263,9 +270,9 @@ def start(entries=ENTRIES) -> None:
     if numba.config.CACHE_DIR:
         env["NUMBA_CACHE_DIR"] = numba.config.CACHE_DIR
     try:
-        _BUILDER.append(subprocess.Popen([sys.executable, "-c", _BUILD_CODE, *(e.name for e in entries)], env=env,
-                                         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                         stderr=subprocess.PIPE, text=True))
+        _BUILDER.append((subprocess.Popen([sys.executable, "-c", _BUILD_CODE, *(e.name for e in entries)], env=env,
+                                          stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                          stderr=subprocess.PIPE, text=True), set(entries)))
     except OSError:  # no process could be started: ensure() compiles here
         pass
 
@@ -276,8 +283,13 @@ def ensure(entries=ENTRIES) -> None:
     When the second process fails (or takes over :data:`BUILD_TIMEOUT`), the entries are compiled here and
     a ``RuntimeWarning`` says why.
     """
+    with _LOCK:
+        _ensure(entries)
+
+
+def _ensure(entries) -> None:
     if _BUILDER:
-        proc = _BUILDER.pop()
+        proc, building = _BUILDER.pop()
         try:
             _, err = proc.communicate(timeout=BUILD_TIMEOUT)
         except subprocess.TimeoutExpired:
@@ -286,10 +298,13 @@ def ensure(entries=ENTRIES) -> None:
             err = f"no result after {BUILD_TIMEOUT:g} s"
         if proc.returncode == 0 and _all_loaded(entries, compile_here=False, origin="second process"):
             return
+        if proc.returncode == 0 and not building >= set(entries):  # another thread's start, for other entries
+            _all_loaded(entries, compile_here=True, origin="this process")
+            return
         tail = (err or "").strip().splitlines()[-3:]
-        warnings.warn("the m > 1 solve's entry points were not compiled by the second process (exit code "
-                      f"{proc.returncode}: {' | '.join(tail) or 'no message'}); compiling them in this process",
-                      RuntimeWarning, stacklevel=2)
+        warnings.warn("the step kernels' entry points (nonsmooth.methods.entry) were not compiled by the second "
+                      f"process (exit code {proc.returncode}: {' | '.join(tail) or 'no message'}); compiling them "
+                      "in this process", RuntimeWarning, stacklevel=3)
     _all_loaded(entries, compile_here=True, origin="this process")
 
 
