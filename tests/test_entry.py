@@ -198,6 +198,8 @@ import numpy as np
 from nonsmooth.methods import entry
 if sys.argv[1] == "fail":
     entry._BUILD_CODE = "raise SystemExit(3)"
+if sys.argv[1] == "idle":  # exits 0 with nothing compiled (as a process of another CPU target or configuration)
+    entry._BUILD_CODE = "pass"
 entry.start((entry.GAUSS,) if sys.argv[1] == "other" else entry.ENTRIES)
 started = bool(entry._BUILDER)
 with warnings.catch_warnings(record=True) as caught:
@@ -246,4 +248,12 @@ def test_entries_the_second_process_was_not_asked_for_are_compiled_here_without_
     """Another thread's start for other entries: the process did its job; what it did not build is built here."""
     out = _build(tmp_path, "other")
     assert out["started"] and out["origin"] == "second process + this process" and not out["warnings"]
+    assert out["code"] == 0 and np.allclose(out["z"], [0.5, 0.0])
+
+
+@pytest.mark.skipif(entry._cores() < 2, reason="the entry is compiled aside only with a second core")
+def test_a_second_process_that_succeeds_without_the_entries_is_reported_and_they_are_compiled_here(tmp_path):
+    out = _build(tmp_path, "idle")
+    assert out["started"] and out["origin"] == "this process"
+    assert len(out["warnings"]) == 1 and "could not load from the cache" in out["warnings"][0]
     assert out["code"] == 0 and np.allclose(out["z"], [0.5, 0.0])

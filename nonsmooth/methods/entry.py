@@ -301,10 +301,13 @@ def _ensure(entries) -> None:
         if proc.returncode == 0 and not building >= set(entries):  # another thread's start, for other entries
             _all_loaded(entries, compile_here=True, origin="this process")
             return
-        tail = (err or "").strip().splitlines()[-3:]
+        if proc.returncode == 0:  # it compiled them, for a target or numba configuration not this process's
+            why = "it finished, but this process could not load from the cache what it compiled"
+        else:
+            tail = (err or "").strip().splitlines()[-3:]
+            why = f"exit code {proc.returncode}: {' | '.join(tail) or 'no message'}"
         warnings.warn("the step kernels' entry points (nonsmooth.methods.entry) were not compiled by the second "
-                      f"process (exit code {proc.returncode}: {' | '.join(tail) or 'no message'}); compiling them "
-                      "in this process", RuntimeWarning, stacklevel=3)
+                      f"process ({why}); compiling them in this process", RuntimeWarning, stacklevel=3)
     _all_loaded(entries, compile_here=True, origin="this process")
 
 
