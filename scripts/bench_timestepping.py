@@ -29,8 +29,8 @@ one-step problem of the law):
   T = 5 ms (the example's) and 50 ms. Siconos: ``FirstOrderLinearR`` with the
   example's C plugin for ``e(t)``, and ``FirstOrderLinearTIR`` with ``e``
   rewritten from the Python loop (``scripts/_siconos_rectifier.py``).
-* **Compile / cache**: each compiled loop (``lti_scalar``, ``lti`` for
-  complementarity laws, ``lti`` for box laws, ``nonlinear``) compiled in a
+* **Compile / cache**: each compiled loop (``lti_scalar``, ``lti`` for the
+  bridge's and the two masses' dimensions, ``nonlinear``) compiled in a
   fresh process with ``NUMBA_CACHE_DIR`` set to an empty temporary directory
   (the first process on a machine), then a second process with the same, now
   warm, cache — including the whole wall time of
@@ -311,14 +311,14 @@ _RECT_BUILD = ("import math\n"
 _WATT_RUN = ("Watt", "", "ns.simulate(ns.get_problem('watt'), h=1e-3)")
 _BRIDGE_RUN = ("diode bridge", _BRIDGE_BUILD, "ns.simulate(s, [10.0, 0.0], (0, 5e-3), h=1e-6, theta=0.5)")
 _DRILL_RUN = ("drill c = 1", "", "ns.simulate(ns.get_problem('drill'), h=1e-3)")
-#: Two relays: the general m > 1 loop (box VI, its reduction to an LCP compiled), not the complementarity one.
+#: Two relays: the m > 1 loop compiled for (n, m) = (4, 2), with bounds other than a complementarity's.
 _TWO_MASSES_RUN = ("two masses", "", "ns.simulate(ns.get_problem('two_masses'), h=1e-3)")
 COMPILE_PLAN = {
     "lti_scalar (Watt, m = 1)": [_WATT_RUN, _WATT_RUN],
-    "lti, complementarity (diode bridge, m = 4)": [_BRIDGE_RUN, _BRIDGE_RUN,
-                                  ("rectifier, e(t) (same loop)", _RECT_BUILD,
-                                   "ns.simulate(s, [0.0], (0, 5e-3), h=1e-6, theta=0.5)")],
-    "lti, box laws (two masses, m = 2)": [_TWO_MASSES_RUN, _TWO_MASSES_RUN],
+    "lti (diode bridge, n = 2, m = 4)": [_BRIDGE_RUN, _BRIDGE_RUN,
+                                        ("rectifier, e(t) (its own loop, n = 1: the entries cached)", _RECT_BUILD,
+                                         "ns.simulate(s, [0.0], (0, 5e-3), h=1e-6, theta=0.5)")],
+    "lti (two masses, n = 4, m = 2)": [_TWO_MASSES_RUN, _TWO_MASSES_RUN],
     "nonlinear (drill)": [_DRILL_RUN, _DRILL_RUN,
                           ("drill c = 0.7 (new parameters)", "",
                            "ns.simulate(ns.get_problem('drill', c=0.7), h=1e-3)")],
@@ -678,7 +678,7 @@ def main(argv=None):  # noqa: C901 - one linear report
         "`source` passed through `numba.njit`, so the library tabulates it in compiled code (the analogue of "
         "Siconos' C plugin).")
     say()
-    say(f"- compiled loop in this process, before timing (the same `lti` loop as the bridge): "
+    say(f"- compiled loop in this process, before timing (`lti`, n = 1, m = 4): "
         f"`extras['compile_time']` {first_r.extras.get('compile_time', math.nan):.3f} s "
         f"(first call {wall_first_r:.3f} s; the numba source's first call, its tabulator compiled or loaded: "
         f"{wall_first_rn:.3f} s)")

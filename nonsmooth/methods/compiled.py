@@ -168,6 +168,7 @@ def summarise(t, x, switched, interior, summ):
 
 #: The largest dimension (``n`` and ``m``) for which a loop compiled for fixed dimensions keeps its step's
 #: work arrays in its stack frame (:func:`stack_work`); ``n = 12``: the 12 × 12 ``J`` and ``∂f/∂x`` 1.2 KiB each.
+#: An LTI system's ``m > 1`` loop is compiled for its ``(n, m)`` up to it too (``specialised_for``), for any above.
 STACK_WORK_MAX = 12
 STACK_WORK = False
 

@@ -415,15 +415,20 @@ def choose_loop(system, m, monotone, backend, backend_options, compiled) -> tupl
 def specialised_for(system, m: int, events: tuple = (), n: int = 0, max_newton: int = 0) -> core.Specialised:
     """The compiled loop (and tabulator, batch kernel) of ``system``'s model and events: built once per model.
 
-    ``n``: the number of states; a nonlinear model's loop is compiled for ``(n, m)`` (0: for any).
-    ``max_newton > 1``: the loop runs full Newton only and leaves out the check of single-linearisation
-    steps (0: unknown, the check is compiled).
+    ``n``: the number of states; a nonlinear model's loop is compiled for ``(n, m)``, an LTI system's for
+    ``(n, m)`` when both are at most :data:`~nonsmooth.methods.compiled.STACK_WORK_MAX` (``n`` 0: for any).
+    Fixed dimensions are compile-time constants of the loop's step: the diode bridge's (``n = 2``, ``m = 4``)
+    134–205 → 70–81 ns a step at ``h = 10⁻⁷``, alternated, for one loop per ``(n, m)`` on a machine instead
+    of one for all (its first compile unchanged: 6.2 / 6.5 against 7.3 / 6.3 s). ``max_newton > 1``: the loop
+    runs full Newton only and leaves out the check of single-linearisation steps (0: unknown, the check is
+    compiled).
     """
     bounds = _numba_bounds(system.law)
     has_args = system.args is not None
     if system.is_linear:
+        fixed = 0 < n and (m == 1 or max(n, m) <= core.STACK_WORK_MAX)
         return core.specialise("lti_scalar" if m == 1 else "lti", {}, has_args=has_args, bounds=bounds,
-                               events=events, dims=(n, 1) if m == 1 and n > 0 else (0, 0))
+                               events=events, dims=(n, m) if fixed else (0, 0))
     return core.specialise("nonlinear", _model_functions(system), has_args=has_args,
                            constant_G=system._G_const is not None, bounds=bounds, events=events, scalar=m == 1,
                            dims=(n, m) if n > 0 else (0, 0), check_once=max_newton <= 1)
