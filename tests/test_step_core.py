@@ -614,3 +614,27 @@ def test_a_law_is_complementarity_by_its_kind():
     assert not ns.Sign().is_complementarity
 
 
+
+
+def test_an_lti_loop_for_its_dimensions_gives_the_dynamic_loops_trajectory_bit_for_bit(monkeypatch):
+    """``m > 1`` LTI loops are compiled for their ``(n, m)`` up to ``STACK_WORK_MAX``, for any above.
+
+    The dimensions as compile-time constants change no operation's order, so the trajectory (through Lemke
+    and the cached modes) must be the dynamic loop's exactly; above the bound the dynamic loop is the one taken.
+    """
+    from nonsmooth.methods import compiled, timestepping
+
+    from test_timestepping import _diode_bridge
+
+    system, x0, t_span = _diode_bridge(), [10.0, 0.0], (0.0, 2e-3)
+    fixed = timestepping.specialised_for(system, 4, n=2)
+    g = fixed.loop.py_func.__globals__
+    assert (g["N_FIXED"], g["M_FIXED"]) == (2, 4)
+    a = ns.simulate(system, x0, t_span, h=1e-6, theta=0.5)
+    assert a.extras["lemke_calls"] > 5 and a.extras["previous_mode_held"] > 1000
+    monkeypatch.setattr(compiled, "STACK_WORK_MAX", 3)  # the bridge's m = 4 now above the bound
+    dynamic = timestepping.specialised_for(system, 4, n=2)
+    assert dynamic.loop is not fixed.loop
+    assert (dynamic.loop.py_func.__globals__["N_FIXED"], dynamic.loop.py_func.__globals__["M_FIXED"]) == (0, 0)
+    b = ns.simulate(system, x0, t_span, h=1e-6, theta=0.5)
+    assert np.array_equal(a.x, b.x) and np.array_equal(a.lam, b.lam) and np.array_equal(a.mode, b.mode)
