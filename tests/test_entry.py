@@ -15,6 +15,7 @@ import pytest
 import nonsmooth as ns
 from nonsmooth.errors import SolverError
 from nonsmooth.methods import entry, kernels
+from nonsmooth.methods.compiling import sources_digest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -184,11 +185,11 @@ def test_the_entry_is_named_by_the_digest_of_its_sources(tmp_path, monkeypatch):
         copy.write_bytes(Path(path).read_bytes())
         copies.append(str(copy))
     monkeypatch.setattr(entry, "SOURCES", tuple(copies))
-    monkeypatch.setattr(entry, "_DIGEST", [])
+    sources_digest.cache_clear()
     before = entry.LEMKE_BOX.new_cfunc()._pyfunc.__qualname__
     assert before == f"lemke_box_entry__{entry._digest()}"
     Path(copies[1]).write_text(Path(copies[1]).read_text() + "\n# a change in the kernels\n")
-    monkeypatch.setattr(entry, "_DIGEST", [])
+    sources_digest.cache_clear()
     assert entry.LEMKE_BOX.new_cfunc()._pyfunc.__qualname__ != before
 
 

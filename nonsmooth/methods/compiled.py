@@ -61,7 +61,7 @@ import numpy as np
 from ..results import MODE_INTERIOR
 from ..systems import is_numba_function
 from . import entry, kernels
-from .compiling import loop_compile
+from .compiling import loop_compile, sources_digest
 from .kernels import problem_size, residual_from, solve_box, solve_scalar
 from .lowlevel import borrowed, fill, fill_flat, stack_array
 
@@ -1006,18 +1006,9 @@ _INLINE = ("BEGIN", "LINEARISE", "OUTPUT", "DEFECT_HOLDS", "F", "GOUT", "GMAT", 
 compile_time = 0.0
 
 
-_OWN_DIGEST: list = []
-
-
 def _own_sources_digest() -> bytes:
-    """The hash of :data:`_OWN_SOURCES`, read once per process (as numba reads this module once)."""
-    if not _OWN_DIGEST:
-        h = hashlib.sha256()
-        for path in _OWN_SOURCES:
-            with open(path, "rb") as fh:
-                h.update(fh.read())
-        _OWN_DIGEST.append(h.digest())
-    return _OWN_DIGEST[0]
+    """The hash of :data:`_OWN_SOURCES` (:func:`~nonsmooth.methods.compiling.sources_digest`)."""
+    return sources_digest(_OWN_SOURCES)
 
 
 def _source_key(fn) -> tuple[str, bool]:

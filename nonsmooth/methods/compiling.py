@@ -41,7 +41,9 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import functools
 import gc
+import hashlib
 import types
 
 from numba.core import config, inline_closurecall, ir
@@ -117,3 +119,18 @@ def loop_compile(opt: int | None = None):
                 gc.enable()
             if saved_copy is not _COPY:  # the outermost context: nothing copied is needed any more
                 _STATE.release()
+
+
+@functools.cache
+def sources_digest(paths: tuple) -> bytes:
+    """SHA-256 of the files at ``paths``, their contents in order; read once per process for a tuple of paths.
+
+    The key of compiled code whose cache numba cannot see changing: numba keys a cached function on its own
+    file only, not on the files of the functions it calls (the loops' :data:`~nonsmooth.methods.compiled`
+    sources, the entries' :data:`~nonsmooth.methods.entry.SOURCES`).
+    """
+    h = hashlib.sha256()
+    for path in paths:
+        with open(path, "rb") as fh:
+            h.update(fh.read())
+    return h.digest()

@@ -32,7 +32,6 @@ file only), so a change in the kernels compiles new entries instead of loading s
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import os
 import subprocess
 import sys
@@ -51,21 +50,13 @@ from numba.core.ccallback import CFunc
 from numba.extending import intrinsic, overload
 
 from . import kernels
+from .compiling import sources_digest
 
 #: Source files whose change must recompile the entries: this one, the kernels, Lemke's module.
 SOURCES = (__file__, kernels.__file__, sys.modules[kernels.lemke_kernel.__module__].__file__)
-_DIGEST: list = []
-
-
 def _digest() -> str:
-    """The hash of :data:`SOURCES`, read once per process."""
-    if not _DIGEST:
-        h = hashlib.sha256()
-        for path in SOURCES:
-            with open(path, "rb") as fh:
-                h.update(fh.read())
-        _DIGEST.append(h.hexdigest()[:20])
-    return _DIGEST[0]
+    """The hash of :data:`SOURCES` (:func:`~nonsmooth.methods.compiling.sources_digest`), 20 hex digits."""
+    return sources_digest(SOURCES).hex()[:20]
 
 
 def _caller(symbol: str, missing: int, out: bool = False):
