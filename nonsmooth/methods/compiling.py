@@ -1,4 +1,4 @@
-r"""How the loops are compiled: numba's inliner without its quadratic copy, the LLVM level, no cyclic GC.
+r"""How the loops are compiled: numba's inliner without its quadratic copy, the LLVM level, no cyclic GC; the key.
 
 :func:`loop_compile` is the context :func:`nonsmooth.methods.compiled.warm_up` compiles a loop in. It holds
 numba's compiler lock (numba takes it again inside, so no other thread compiles meanwhile and sees the
@@ -35,6 +35,9 @@ system's loop (``perf``). With the collector off inside the context that compile
 against 11.8 / 11.7 s (alternated), for 40 MB more peak memory (267 → 307 MB). The collector is
 switched on again, if it was on, when the outermost context is left; reference counting frees
 everything acyclic meanwhile as always.
+
+:func:`sources_digest` is the key of compiled code on the sources numba's cache does not track (the loops'
+names, :mod:`nonsmooth.methods.compiled`; the entry points', :mod:`nonsmooth.methods.entry`).
 """
 
 from __future__ import annotations
