@@ -129,8 +129,8 @@ def sources_digest(paths: tuple) -> bytes:
     """SHA-256 of the files at ``paths``, their contents in order; read once per process for a tuple of paths.
 
     The key of compiled code whose cache numba cannot see changing: numba keys a cached function on its own
-    file only, not on the files of the functions it calls (the loops' :data:`~nonsmooth.methods.compiled`
-    sources, the entries' :data:`~nonsmooth.methods.entry.SOURCES`).
+    file only, not on the files of the functions it calls. The loops of :mod:`~nonsmooth.methods.compiled` are
+    named by it, and the entries of :mod:`~nonsmooth.methods.entry` (their :data:`~nonsmooth.methods.entry.SOURCES`).
     """
     h = hashlib.sha256()
     for path in paths:
