@@ -1069,9 +1069,11 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
     dims : (n, m)
         Compile the loop for ``n`` states and ``m`` law components (constants LLVM unrolls the loops
         with: the drill's step 1.6× faster); ``(0, 0)``: any. Given for nonlinear models, whose functions
-        fix the dimensions anyway, and for the scalar LTI loop (``n`` only: the Watt step 1.3× faster, one
-        compile per ``n``); the ``m > 1`` LTI loop serves every dimension (fixing them makes the diode
-        bridge's step 18 % faster, at a 20–30 s compile for every new ``(n, m)``: docs/performance.md).
+        fix the dimensions anyway, for the scalar LTI loop (``n`` only: the Watt step 1.3× faster, one
+        compile per ``n``), and for the ``m > 1`` LTI loop up to :data:`STACK_WORK_MAX`
+        (:func:`~nonsmooth.methods.timestepping.specialised_for`: the diode bridge's step 148–186 → 83–84 ns,
+        one 6–8 s compile per ``(n, m)`` now that Lemke and the mode operator are entries compiled apart,
+        where it was 20–30 s before them: docs/performance.md).
     check_once : bool
         Compile the check of ``newton="once"`` steps (:func:`newton_once_holds`); ``False`` for a loop
         that will only run with ``max_newton > 1`` (the default Newton): 1 s less to compile.
