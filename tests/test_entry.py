@@ -1,4 +1,4 @@
-"""Lemke's C entry point (nonsmooth.methods.entry): the same answers as the kernels, loaded safely, built aside."""
+"""The step kernels' C entry points (nonsmooth.methods.entry): the kernels' answers, loaded safely, built aside."""
 
 from __future__ import annotations
 
