@@ -237,10 +237,12 @@ def test_a_fresh_cache_builds_the_entry_in_a_second_process_then_loads_it(tmp_pa
 
 
 @pytest.mark.skipif(entry._cores() < 2, reason="the entry is compiled aside only with a second core")
-def test_a_failing_second_process_is_reported_and_the_entry_compiled_here(tmp_path):
-    out = _build(tmp_path, "fail")
+@pytest.mark.parametrize("how, why", [("fail", "exit code 3"), ("idle", "could not load from the cache")])
+def test_a_second_process_without_the_entries_is_reported_and_they_are_compiled_here(tmp_path, how, why):
+    """It failed (exit code 3), or it exited 0 with nothing this process can load (another CPU target)."""
+    out = _build(tmp_path, how)
     assert out["started"] and out["origin"] == "this process"
-    assert len(out["warnings"]) == 1 and "exit code 3" in out["warnings"][0]
+    assert len(out["warnings"]) == 1 and why in out["warnings"][0]
     assert out["code"] == 0 and np.allclose(out["z"], [0.5, 0.0])
 
 
@@ -249,12 +251,4 @@ def test_entries_the_second_process_was_not_asked_for_are_compiled_here_without_
     """Another thread's start for other entries: the process did its job; what it did not build is built here."""
     out = _build(tmp_path, "other")
     assert out["started"] and out["origin"] == "second process + this process" and not out["warnings"]
-    assert out["code"] == 0 and np.allclose(out["z"], [0.5, 0.0])
-
-
-@pytest.mark.skipif(entry._cores() < 2, reason="the entry is compiled aside only with a second core")
-def test_a_second_process_that_succeeds_without_the_entries_is_reported_and_they_are_compiled_here(tmp_path):
-    out = _build(tmp_path, "idle")
-    assert out["started"] and out["origin"] == "this process"
-    assert len(out["warnings"]) == 1 and "could not load from the cache" in out["warnings"][0]
     assert out["code"] == 0 and np.allclose(out["z"], [0.5, 0.0])

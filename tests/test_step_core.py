@@ -614,8 +614,6 @@ def test_a_law_is_complementarity_by_its_kind():
     assert not ns.Sign().is_complementarity
 
 
-
-
 def test_an_lti_loop_for_its_dimensions_gives_the_dynamic_loops_trajectory_bit_for_bit(monkeypatch):
     """``m > 1`` LTI loops are compiled for their ``(n, m)`` up to ``STACK_WORK_MAX``, for any above.
 

@@ -1071,9 +1071,9 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
         with: the drill's step 1.6× faster); ``(0, 0)``: any. Given for nonlinear models, whose functions
         fix the dimensions anyway, for the scalar LTI loop (``n`` only: the Watt step 1.3× faster, one
         compile per ``n``), and for the ``m > 1`` LTI loop up to :data:`STACK_WORK_MAX`
-        (:func:`~nonsmooth.methods.timestepping.specialised_for`: the diode bridge's step 148–186 → 83–84 ns,
-        one 6–8 s compile per ``(n, m)`` now that Lemke and the mode operator are entries compiled apart,
-        where it was 20–30 s before them: docs/performance.md).
+        (:func:`~nonsmooth.methods.timestepping.specialised_for`: the diode bridge's step 148–186 → 83–84 ns;
+        a 6–9 s first compile per ``(n, m)``, with Lemke and the mode operator entries compiled apart from the
+        loops — the general loop's own: docs/performance.md).
     check_once : bool
         Compile the check of ``newton="once"`` steps (:func:`newton_once_holds`); ``False`` for a loop
         that will only run with ``max_newton > 1`` (the default Newton): 1 s less to compile.

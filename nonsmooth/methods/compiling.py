@@ -1,4 +1,4 @@
-r"""How the loops are compiled: numba's inliner without its quadratic copy, the LLVM level, no cyclic GC; the key.
+r"""How the loops are compiled: numba's inliner without its quadratic copy, LLVM's level, no cyclic GC; their key.
 
 :func:`loop_compile` is the context :func:`nonsmooth.methods.compiled.warm_up` compiles a loop in. It holds
 numba's compiler lock (numba takes it again inside, so no other thread compiles meanwhile and sees the

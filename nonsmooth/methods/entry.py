@@ -54,6 +54,8 @@ from .compiling import sources_digest
 
 #: Source files whose change must recompile the entries: this one, the kernels, Lemke's module.
 SOURCES = (__file__, kernels.__file__, sys.modules[kernels.lemke_kernel.__module__].__file__)
+
+
 def _digest() -> str:
     """The hash of :data:`SOURCES` (:func:`~nonsmooth.methods.compiling.sources_digest`), 20 hex digits."""
     return sources_digest(SOURCES).hex()[:20]

@@ -418,10 +418,10 @@ def specialised_for(system, m: int, events: tuple = (), n: int = 0, max_newton: 
     ``n``: the number of states; a nonlinear model's loop is compiled for ``(n, m)``, an LTI system's for
     ``(n, m)`` when both are at most :data:`~nonsmooth.methods.compiled.STACK_WORK_MAX` (``n`` 0: for any).
     Fixed dimensions are compile-time constants of the loop's step: the diode bridge's (``n = 2``, ``m = 4``)
-    134–205 → 70–81 ns a step at ``h = 10⁻⁷``, alternated, for one loop per ``(n, m)`` on a machine instead
-    of one for all (its first compile unchanged: 6.2 / 6.5 against 7.3 / 6.3 s). ``max_newton > 1``: the loop
-    runs full Newton only and leaves out the check of single-linearisation steps (0: unknown, the check is
-    compiled).
+    148–186 → 83–84 ns a step at ``h = 10⁻⁷`` (alternated), for one loop per ``(n, m)`` on a machine instead
+    of one for all (its first compile 6.2 / 6.5 s dynamic, 7.3 / 6.3 s fixed, alternated). ``max_newton > 1``:
+    the loop runs full Newton only and leaves out the check of single-linearisation steps (0: unknown, the check
+    is compiled).
     """
     bounds = _numba_bounds(system.law)
     has_args = system.args is not None
