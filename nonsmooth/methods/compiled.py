@@ -80,8 +80,10 @@ Tables = namedtuple("Tables", "lb ub slb sub a e")
 Carry = namedtuple("Carry", "x lam mode counters")
 #: The saved steps (``idx``: step indices) and the arrays they go to.
 Record = namedtuple("Record", "idx x lam y mode residual iterations newton ambiguous")
-#: LTI step matrices for the step size ``h`` and for the last (shortened) step.
-LTIData = namedtuple("LTIData", "P c0 Bh Ms Sh Pl c0l Bhl Msl Shl C D e sign")
+#: LTI step matrices for the step size ``h`` and for the last (shortened) step (``…l``), and the signed
+#: step problem's ``q = Q x_k + q0 + diag(s) e`` straight from the state when ``a`` is constant
+#: (``Q = diag(s) C P``, ``q0 = diag(s) C c0``: exact regroupings of ``diag(s)(C x_free + e)``, ``s = ±1``).
+LTIData = namedtuple("LTIData", "P c0 Bh Ms Sh Pl c0l Bhl Msl Shl C D e sign Q q0 Ql q0l")
 #: Nonlinear model data: constant ``G`` (``(0, 0)`` when ``G`` is a function), ``D``, the law's signs.
 NonlinearData = namedtuple("NonlinearData", "G D sign")
 #: User events (:mod:`nonsmooth.events`): their last values ``old`` and a work row ``new`` (``(E,)``), their
@@ -109,14 +111,16 @@ LINEARISATION = 13
 # Slots: bound per model by :func:`specialise` (placeholders here, never called as such).
 USER_F = USER_JAC_F = USER_G = USER_JAC_G = USER_GMAT = None
 F = JAC_F = GOUT = JAC_G = GMAT = GLAM = JAC_GLAM = FD_TARGET = LINEARISE = BEGIN = OUTPUT = None
-EVENTS = EVENT_HEAD = EVENT_TAIL = CHECK_EVENTS = ONCE_HOLDS = DEFECT_HOLDS = STEP_LOOP = MAKE_WORK = None
+EVENTS = EVENT_HEAD = EVENT_TAIL = CHECK_EVENTS = ONCE_HOLDS = DEFECT_HOLDS = STEP_LOOP = ADVANCE = MAKE_WORK = None
 #: :func:`~nonsmooth.methods.kernels.box_work`: the compiled one in compiled code, its Python function in Python.
 BOX_WORK = kernels.box_work
 HAS_ARGS = LINEAR = CONSTANT_G = False
 #: The number of states and of law components when the loop is compiled for them (a nonlinear model: its
 #: functions fix them), else 0 (read from the arrays). Compile-time constants: LLVM unrolls the small loops.
 N_FIXED = M_FIXED = 0
+#: ``M_FIXED + 1`` and ``2 N_FIXED`` as constants of their own (numba's arithmetic on two constants is not one).
 M_FIXED_1 = 1
+N_FIXED_2 = 0
 #: Whether the nonlinear loop checks a single-linearisation step (``max_newton == 1``: ``newton="once"``)
 #: against the step equations; a loop specialised for full Newton leaves the check out (compile time).
 CHECK_ONCE = True
@@ -230,9 +234,28 @@ def steps(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev, work):
     """
     data, p, tab, carry, rec, summ, ev, work = (borrowed(data), borrowed(p), borrowed(tab), borrowed(carry),
                                                 borrowed(rec), borrowed(summ), borrowed(ev), borrowed(work))
-    if STACK_WORK:  # a compile-time constant: fixed, small dimensions (specialise)
-        work = stack_work(work, N_FIXED, M_FIXED, M_FIXED_1)
     x, lam, mode, counters = carry
+    if not STACK_WORK:
+        return ADVANCE(k0, k1, grid, opts, data, p, tab, x, lam, mode, counters, rec, summ, ev, work)
+    # A compile-time constant: fixed, small dimensions (specialise). The work arrays and the state, λ and the
+    # mode are the stack frame's, copied in and out: no store of the record can alias them, so LLVM keeps them
+    # in registers from step to step.
+    xs, lams, modes = stack_array(x, N_FIXED, 0), stack_array(lam, M_FIXED, 0), stack_array(mode, M_FIXED, 0)
+    for i in range(N_FIXED):
+        xs[i] = x[i]
+    for i in range(M_FIXED):
+        lams[i], modes[i] = lam[i], mode[i]
+    code, step = ADVANCE(k0, k1, grid, opts, data, p, tab, xs, lams, modes, counters, rec, summ, ev,
+                         stack_work(work, N_FIXED, M_FIXED, M_FIXED_1))
+    for i in range(N_FIXED):
+        x[i] = xs[i]
+    for i in range(M_FIXED):
+        lam[i], mode[i] = lams[i], modes[i]
+    return code, step
+
+
+def advance(k0, k1, grid, opts, data, p, tab, x, lam, mode, counters, rec, summ, ev, work):
+    """:func:`steps` on the state ``x``, multiplier ``λ``, mode and counters (updated step by step)."""
     n = N_FIXED if N_FIXED > 0 else x.shape[0]
     m = M_FIXED if M_FIXED > 0 else lam.shape[0]
     xi, lam_i, mode_i, y, x_free, qs, box = work.xi, work.lam_i, work.mode_i, work.y, work.x_free, work.qs, work.box
@@ -437,11 +460,19 @@ def lti_linearise(tk, tk1, hk, last, r, x, xi, lam_i, p, data, ta, te, theta, wo
             acc += P[i, j] * x[j]
         x_free[i] = acc
     timed_e = te.shape[0] > 0
-    for i in range(m):
-        acc = te[r, i] if timed_e else data.e[i]
-        for j in range(n):
-            acc += data.C[i, j] * x_free[j]
-        qs[i] = data.sign[i] * acc
+    if timed_a:
+        for i in range(m):
+            acc = te[r, i] if timed_e else data.e[i]
+            for j in range(n):
+                acc += data.C[i, j] * x_free[j]
+            qs[i] = data.sign[i] * acc
+    else:  # q from x_k, beside x_free: a product shorter on the step's critical path (LTIData)
+        Q, q0 = (data.Ql, data.q0l) if last else (data.Q, data.q0)
+        for i in range(m):
+            acc = data.sign[i] * (te[r, i] if timed_e else data.e[i]) + q0[i]
+            for j in range(n):
+                acc += Q[i, j] * x[j]
+            qs[i] = acc
     return OK, (data.Bhl if last else data.Bh), (data.Msl if last else data.Ms)
 
 
@@ -477,13 +508,28 @@ def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
     """
     data, p, tab, carry, rec, summ, ev = (borrowed(data), borrowed(p), borrowed(tab), borrowed(carry), borrowed(rec),
                                           borrowed(summ), borrowed(ev))
-    x, lam_arr, mode_arr, counters = carry
+    x_carry, lam_arr, mode_arr, counters = carry
     lbs, ubs, slbs, subs, ta, te = tab
     idx, out_x, out_lam, out_y, out_mode, out_res, out_iter, out_newton, out_amb = rec
     theta, tol, newton_tol, max_newton, scale = opts
     t0, h, t1, n_steps = grid
-    n = N_FIXED if N_FIXED > 0 else x.shape[0]
-    xf = np.empty(n)
+    n = N_FIXED if N_FIXED > 0 else x_carry.shape[0]
+    if N_FIXED > 0:
+        x = stack_array(x_carry, N_FIXED, 0)
+        xf = stack_array(x_carry, N_FIXED, 0)
+        PP = stack_array(data.P, N_FIXED_2, N_FIXED)
+        SS = stack_array(data.P, N_FIXED_2, N_FIXED)
+        CB = stack_array(data.P, N_FIXED_2, 2)
+        Q = stack_array(x_carry, N_FIXED_2, 0)
+        for i in range(n):
+            x[i] = x_carry[i]
+    else:
+        x = x_carry
+        xf = np.empty(n)
+        PP = np.empty((2 * n, n))
+        SS = np.empty((2 * n, n))
+        CB = np.empty((2 * n, 2))
+        Q = np.empty(2 * n)
     x_old = np.empty(n if HAS_EVENTS else 0)
     s = data.sign[0]
     M_main, M_last = data.Ms[0, 0], data.Msl[0, 0]
@@ -497,36 +543,43 @@ def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
     lb, ub, slb, sub = lbs[0, 0], ubs[0, 0], slbs[0, 0], subs[0, 0]
     # The main and the last step's matrices stacked (index 0 / 1): choosing one by an index, not by
     # rebinding an array variable, keeps the reference counting out of the step (~10 ns of ~40).
-    PP = np.empty((2, n, n))
-    SS = np.empty((2, n, n))
-    CB = np.empty((2, n, 2))
     for i in range(n):
         for j in range(n):
-            PP[0, i, j], PP[1, i, j] = data.P[i, j], data.Pl[i, j]
-            SS[0, i, j], SS[1, i, j] = data.Sh[i, j], data.Shl[i, j]
-        CB[0, i, 0], CB[1, i, 0] = data.c0[i], data.c0l[i]
-        CB[0, i, 1], CB[1, i, 1] = data.Bh[i, 0], data.Bhl[i, 0]
+            PP[i, j], PP[n + i, j] = data.P[i, j], data.Pl[i, j]
+            SS[i, j], SS[n + i, j] = data.Sh[i, j], data.Shl[i, j]
+        CB[i, 0], CB[n + i, 0] = data.c0[i], data.c0l[i]
+        CB[i, 1], CB[n + i, 1] = data.Bh[i, 0], data.Bhl[i, 0]
+    for j in range(n):
+        Q[j], Q[n + j] = data.Q[0, j], data.Ql[0, j]
+    se0, q0_main, q0_last = s * e0, data.q0[0], data.q0l[0]
     code, step = OK, k1
     for k in range(k0, k1):
         r = k - k0
         if rows > 1:
             lb, ub, slb, sub = lbs[r, 0], ubs[r, 0], slbs[r, 0], subs[r, 0]
         last = k == n_steps - 1
-        w = 1 if last else 0
+        w = n if last else 0
         Ms = M_last if last else M_main
-        q = te[r, 0] if timed_e else e0
-        for i in range(n):
-            acc = 0.0
-            if timed_a:
+        if timed_a:
+            q = te[r, 0] if timed_e else e0
+            for i in range(n):
+                acc = 0.0
                 for j in range(n):
-                    acc += SS[w, i, j] * (theta * ta[r + 1, j] + (1.0 - theta) * ta[r, j])
-            else:
-                acc = CB[w, i, 0]
+                    acc += SS[w + i, j] * (theta * ta[r + 1, j] + (1.0 - theta) * ta[r, j])
+                for j in range(n):
+                    acc += PP[w + i, j] * x[j]
+                xf[i] = acc
+                q += C[0, i] * acc
+            qs = s * q
+        else:  # q from x_k, beside x_free (LTIData's Q, q0): the shorter product on the critical path
+            qs = (s * te[r, 0] if timed_e else se0) + (q0_last if last else q0_main)
             for j in range(n):
-                acc += PP[w, i, j] * x[j]
-            xf[i] = acc
-            q += C[0, i] * acc
-        qs = s * q
+                qs += Q[w + j] * x[j]
+            for i in range(n):
+                acc = CB[w + i, 0]
+                for j in range(n):
+                    acc += PP[w + i, j] * x[j]
+                xf[i] = acc
         if not np.isfinite(qs):
             code, step = NONFINITE_STATE, k
             break
@@ -544,7 +597,7 @@ def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
             for i in range(n):
                 x_old[i] = x[i]
         for i in range(n):
-            x[i] = xf[i] + CB[w, i, 1] * z
+            x[i] = xf[i] + CB[w + i, 1] * z
             xmax = max(xmax, abs(x[i]))
         if not np.isfinite(xmax):
             code, step = NONFINITE_STATE, k
@@ -574,6 +627,9 @@ def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
         if events > 0:
             code, step = EVENTS_PENDING, k + 1
             break
+    if N_FIXED > 0:
+        for i in range(n):
+            x_carry[i] = x[i]
     lam_arr[0], mode_arr[0] = lam, mode
     counters[COUNT_POS] = pos
     return code, step
@@ -870,7 +926,8 @@ def lti_data_of(datas, member):
     """Member ``i``'s LTI step matrices (``datas`` holds them stacked on a leading axis; length 1: shared)."""
     i = member if datas.P.shape[0] > 1 else 0
     return LTIData(datas.P[i], datas.c0[i], datas.Bh[i], datas.Ms[i], datas.Sh[i], datas.Pl[i], datas.c0l[i],
-                   datas.Bhl[i], datas.Msl[i], datas.Shl[i], datas.C[i], datas.D[i], datas.e[i], datas.sign[i])
+                   datas.Bhl[i], datas.Msl[i], datas.Shl[i], datas.C[i], datas.D[i], datas.e[i], datas.sign[i],
+                   datas.Q[i], datas.q0[i], datas.Ql[i], datas.q0l[i])
 
 
 def nonlinear_data_of(datas, member):
@@ -1101,9 +1158,10 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
     g = dict(globals())
     g.update(fns)
     g.update(HAS_ARGS=has_args, CONSTANT_G=constant_G, LINEAR=kind != "nonlinear", SCALAR_STEP=scalar,
-             HAS_EVENTS=len(events) > 0, N_FIXED=int(dims[0]), M_FIXED=int(dims[1]), M_FIXED_1=int(dims[1]) + 1,
+             HAS_EVENTS=len(events) > 0, N_FIXED=int(dims[0]), N_FIXED_2=2 * int(dims[0]), M_FIXED=int(dims[1]),
+             M_FIXED_1=int(dims[1]) + 1,
              CHECK_ONCE=check_once, LLVM_OPT=1 if kind == "lti" else None,
-             STACK_WORK=kind == "nonlinear" and 0 < min(dims) and max(dims) <= STACK_WORK_MAX,
+             STACK_WORK=kind != "lti_scalar" and 0 < min(dims) and max(dims) <= STACK_WORK_MAX,
              WORK_ARGUMENT=kind != "lti_scalar")
     if kind == "lti_scalar":
         plan = []
@@ -1131,6 +1189,7 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
     g["CHECK_EVENTS"] = _bind(check_events, g, "check_events", tag, cache)
     if kind != "lti_scalar":
         g["MAKE_WORK"] = _bind(make_work, g, "make_work", tag, cache)
+        g["ADVANCE"] = _bind(advance, g, "advance", tag, cache, inline=True)
         g["STEP_LOOP"] = _bind(steps, g, "steps", tag, cache)
         work_of = types.FunctionType(make_work.__code__, {**g, "BOX_WORK": kernels.box_work.py_func}, "make_work")
         loop = g["STEP_LOOP"]

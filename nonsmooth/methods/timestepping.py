@@ -589,9 +589,12 @@ def _lti_step_data(system, grid: Grid, theta: float, sign: np.ndarray, m: int) -
             else stepping.LTIStep.build(system, grid.h_last, theta))
     Ms = np.ascontiguousarray(sign[:, None] * main.W)
     Msl = np.ascontiguousarray(sign[:, None] * last.W)
+    SC = sign[:, None] * np.asarray(system.C, dtype=float)
     return core.LTIData(main.P, main.c0, main.Bh, Ms, main.Sh, last.P, last.c0, last.Bh, Msl, last.Sh,
                         np.ascontiguousarray(system.C), np.ascontiguousarray(system.D),
-                        np.zeros(m) if callable(system.e) else np.ascontiguousarray(system.e), sign)
+                        np.zeros(m) if callable(system.e) else np.ascontiguousarray(system.e), sign,
+                        np.ascontiguousarray(SC @ main.P), SC @ main.c0, np.ascontiguousarray(SC @ last.P),
+                        SC @ last.c0)
 
 
 def step_options(system, theta, tol, newton, newton_tol, max_newton, scale=1.0) -> core.StepOptions:
