@@ -20,8 +20,10 @@ import threading
 
 import numpy as np
 
-#: Blocks of at least this many bytes are pooled; smaller ones are plain allocations (malloc reuses them).
-MIN_BYTES = 1 << 20
+#: Blocks of at least this many bytes are pooled; smaller ones are plain allocations, which malloc serves from
+#: memory it has (glibc's mmap threshold starts at 128 KiB). The diode bridge's 5 000 kept steps (625 KB) were
+#: fresh memory in some calls: 150 page faults, 0.9 → 1.5 ms a call; 1 MiB had been the bound before.
+MIN_BYTES = 128 << 10
 #: Larger blocks are not pooled (a run that long spends far more time stepping than faulting).
 MAX_BYTES = 64 << 20
 #: At most this many bytes of pooled blocks that no array uses, checked when a new block is added: beyond

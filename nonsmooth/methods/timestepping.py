@@ -180,7 +180,7 @@ class Recorder:
     for eight separate arrays below that size. Measured on the Watt governor, 300 000 steps all
     kept: 4 300-5 000 page faults and 86-137 ns/step with separate arrays, 1 000-2 000 faults on
     the first two calls (0 once the allocator reuses a freed record) and 35-80 ns/step with one. The price: a field a
-    caller keeps holds the whole block (``nbytes``) alive. A block of 1 MiB or more comes from
+    caller keeps holds the whole block (``nbytes``) alive. A block of 128 KiB or more comes from
     :func:`.blocks.take`, which hands out a finished run's block again once no result uses it: whether
     malloc reused a freed record or gave it back to the system changed from call to call.
     """
