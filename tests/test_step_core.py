@@ -636,3 +636,48 @@ def test_an_lti_loop_for_its_dimensions_gives_the_dynamic_loops_trajectory_bit_f
     assert (dynamic.loop.py_func.__globals__["N_FIXED"], dynamic.loop.py_func.__globals__["M_FIXED"]) == (0, 0)
     b = ns.simulate(system, x0, t_span, h=1e-6, theta=0.5)
     assert np.array_equal(a.x, b.x) and np.array_equal(a.lam, b.lam) and np.array_equal(a.mode, b.mode)
+
+
+def test_a_reset_work_is_as_make_work_leaves_it():
+    """``reset_work`` restores exactly what ``make_work`` (and ``box_work``) initialise: no drift between the two."""
+    fresh = core.make_work(2, 4)
+    used = core.make_work(2, 4)
+    used.explicit[:] = 5.0
+    used.box.key[:] = 3
+    used.box.lcp_index[0] = 7
+    core.reset_work(used)
+    assert np.array_equal(used.explicit, fresh.explicit)
+    assert np.array_equal(used.box.key, fresh.box.key)
+    assert used.box.lcp_index[0] == fresh.box.lcp_index[0]
+
+
+def test_pooled_work_arrays_carry_nothing_from_one_system_to_the_next(monkeypatch):
+    """Two circuits of the same ``(n, m)`` alternated in one process give each its own trajectory bit for bit.
+
+    The work arrays of a finished run go back to a pool (``timestepping._WORK_POOL``) and the next run of that
+    loop and size takes them: their mode-operator cache is built from the first circuit's matrix, so a run that
+    did not reset it would try the first one's operators on the second (each checked, a failed one followed by
+    Lemke: other counts of Lemke calls, or another λ) — checked here too.
+    """
+    from nonsmooth.methods import timestepping
+
+    from test_timestepping import _diode_bridge
+
+    x0, t_span = [10.0, 0.0], (0.0, 1e-3)
+    first, second = _diode_bridge(), _diode_bridge(Cap=2e-6)
+
+    def run(system):
+        return ns.simulate(system, x0, t_span, h=1e-6, theta=0.5, throw=False)
+
+    timestepping._WORK_POOL.clear()
+    alone = run(second)  # fresh work arrays
+    run(first)
+    after = run(second)  # the first circuit's work arrays, reset
+    assert alone.success and after.success
+    assert np.array_equal(alone.x, after.x) and np.array_equal(alone.lam, after.lam)
+    assert after.extras["lemke_calls"] == alone.extras["lemke_calls"]
+    monkeypatch.setattr(core, "reset_work", lambda work: None)
+    timestepping._WORK_POOL.clear()
+    run(first)  # fresh arrays: the first circuit's operators in them
+    stale = run(second)  # the other circuit's operators: guesses that fail their check, Lemke instead
+    assert stale.extras["lemke_calls"] != alone.extras["lemke_calls"] or not np.array_equal(alone.x, stale.x)

@@ -436,9 +436,9 @@ def test_full_newton_stops_where_the_step_equations_hold_and_stays_accurate():
     assert np.all(r.newton_iterations[arrival + 1:] == 1)
 
 
-def _diode_bridge():
+def _diode_bridge(Cap=1e-6):
     """Siconos' DiodeBridge example (L = 10 mH, C = 1 µF, R = 1 kΩ): x = (v_L, i_L), four diodes, m = 4."""
-    L, Cap, R = 1e-2, 1e-6, 1e3
+    L, R = 1e-2, 1e3
     A = [[0.0, -1.0 / Cap], [1.0 / L, 0.0]]
     B = [[0.0, 0.0, -1.0 / Cap, 1.0 / Cap], [0.0, 0.0, 0.0, 0.0]]
     C = [[0.0, 0.0], [0.0, 0.0], [-1.0, 0.0], [1.0, 0.0]]

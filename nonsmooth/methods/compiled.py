@@ -201,6 +201,19 @@ def make_work(n, m):
                 np.empty(n), np.empty((n, n)), np.empty((n, m)), np.empty(m), np.empty((m, n)))
 
 
+def reset_work(work) -> None:
+    """A finished run's :func:`make_work` arrays as :func:`make_work` leaves them, for another run (any system).
+
+    What a run leaves that the next would read: ``explicit`` (zero: θ = 1 never writes it), the box work's
+    mode-operator cache ``key`` (empty: −1) and Lemke's kept reduction ``lcp_index[0]`` (0: not built) —
+    :func:`~nonsmooth.methods.kernels.box_work`'s initial values; the rest is written before it is read.
+    """
+    work.explicit.fill(0.0)
+    work.box.key.fill(-1)
+    if work.box.lcp_index.size:  # the scalar loops' box work is empty
+        work.box.lcp_index[0] = 0
+
+
 @numba.njit(cache=True, inline="always")
 def stack_work(work, n, m, m1):
     """:data:`Work` for ``n`` states and ``m`` law components in the caller's stack frame.

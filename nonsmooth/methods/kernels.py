@@ -241,7 +241,11 @@ MODE_SLOTS = 64
 
 @_njit
 def box_work(m):
-    """Preallocated work arrays of :func:`solve_box` (no allocation per step)."""
+    """Preallocated work arrays of :func:`solve_box` (no allocation per step).
+
+    The mode cache empty and no reduction kept: the state :func:`nonsmooth.methods.compiled.reset_work`
+    restores for the next run.
+    """
     key = np.full(MODE_SLOTS, -1, dtype=np.int64)  # every slot empty (run as Python too: 1 µs against 4 for a loop)
     lcp_index = np.empty(1 + 2 * m, dtype=np.int64)
     lcp_index[0] = 0

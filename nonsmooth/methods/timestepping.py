@@ -615,6 +615,31 @@ def _tail(tab: core.Tables, offset: int) -> core.Tables:
     return core.Tables(lb, ub, slb, sub, a, e)
 
 
+#: Work arrays of finished runs (:func:`~nonsmooth.methods.compiled.reset_work`) per work maker (one per
+#: loop) and dimensions, at most :data:`WORK_KEPT` each: making them is ≈ 6 µs of a short run's ≈ 80 µs.
+_WORK_POOL: dict = {}
+WORK_KEPT = 2
+
+
+def _take_work(make_work, n: int, m: int):
+    """:data:`~nonsmooth.methods.compiled.Work` for ``n`` states, ``m`` components: a finished run's, reset, or new."""
+    try:
+        work = _WORK_POOL[make_work, n, m].pop()  # atomic: threads running simulate at once never share one
+    except (KeyError, IndexError):
+        return make_work(n, m)
+    core.reset_work(work)
+    return work
+
+
+def _give_back_work(make_work, n: int, m: int, work) -> None:
+    """Keep a finished run's work arrays for the next run of that loop and size (:func:`_take_work`)."""
+    if len(_WORK_POOL) >= 64 and (make_work, n, m) not in _WORK_POOL:  # many dimensions: forget the others
+        _WORK_POOL.clear()
+    kept = _WORK_POOL.setdefault((make_work, n, m), [])
+    if len(kept) < WORK_KEPT:
+        kept.append(work)
+
+
 def _run_compiled(system, x0, grid, opts, rec, m, events, k_end, deadline, law0=None):
     """The compiled loop over the chunks; returns ``(code, step, compile_time, stats, carry)``.
 
@@ -627,7 +652,7 @@ def _run_compiled(system, x0, grid, opts, rec, m, events, k_end, deadline, law0=
     t_c = time.perf_counter()
     loop, tabulate, _, make_work = specialised_for(system, m, events.compiled if events else (), n=x0.size,
                                                    max_newton=opts.max_newton)
-    work = (make_work(x0.size, m),) if make_work is not None else ()
+    work = (_take_work(make_work, x0.size, m),) if make_work is not None else ()
     tables = StepTables(system, m, grid, tabulate, law0)
     data = step_data(system, grid, opts.theta, tables.sign, m)
     p = np.empty(0) if system.args is None else np.ascontiguousarray(system.args, dtype=float)
@@ -663,6 +688,8 @@ def _run_compiled(system, x0, grid, opts, rec, m, events, k_end, deadline, law0=
             break
     if code == core.OK and events:
         events.drain(ev)
+    if work:
+        _give_back_work(make_work, x0.size, m, work[0])
     rec.pos = int(carry.counters[core.COUNT_POS])
     stats = {"previous_mode_held": int(carry.counters[core.COUNT_GUESS_HELD]),
              "lemke_calls": int(carry.counters[core.COUNT_LEMKE])}
