@@ -171,8 +171,9 @@ def summarise(t, x, switched, interior, summ):
 
 
 #: The largest dimension (``n`` and ``m``) for which a loop compiled for fixed dimensions keeps its step's
-#: work arrays in its stack frame (:func:`stack_work`); ``n = 12``: the 12 × 12 ``J`` and ``∂f/∂x`` 1.2 KiB each.
-#: An LTI system's ``m > 1`` loop is compiled for its ``(n, m)`` up to it too (``specialised_for``), for any above.
+#: work arrays, state, λ and mode in its stack frame (:func:`stack_work`, :func:`steps`); ``n = 12``: the 12 × 12
+#: ``J`` and ``∂f/∂x`` 1.2 KiB each. An LTI system's ``m > 1`` loop is compiled for its ``(n, m)`` up to it too
+#: (``specialised_for``), for any above.
 STACK_WORK_MAX = 12
 STACK_WORK = False
 
@@ -242,8 +243,10 @@ def steps(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev, work):
 
     ``summ`` (see :func:`summarise`) is updated after every step when it is not empty; the user events
     ``ev`` (:data:`EventState`) are evaluated after every step when there are any (:func:`check_events`).
-    ``work`` is :func:`make_work`'s (the one-trajectory driver makes it in Python, :func:`run_batch` per
-    member); every array is borrowed (:func:`~nonsmooth.methods.lowlevel.borrowed`).
+    ``work`` is :func:`make_work`'s (the one-trajectory driver makes it in Python or reuses a finished run's,
+    :func:`reset_work`; :func:`run_batch` makes one per member); every array is borrowed
+    (:func:`~nonsmooth.methods.lowlevel.borrowed`). With :data:`STACK_WORK` the state, λ and the mode are
+    copied into the stack frame for :func:`advance` and back at its return.
     """
     data, p, tab, carry, rec, summ, ev, work = (borrowed(data), borrowed(p), borrowed(tab), borrowed(carry),
                                                 borrowed(rec), borrowed(summ), borrowed(ev), borrowed(work))
@@ -554,8 +557,10 @@ def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
     pos = counters[COUNT_POS]
     rows = lbs.shape[0]
     lb, ub, slb, sub = lbs[0, 0], ubs[0, 0], slbs[0, 0], subs[0, 0]
-    # The main and the last step's matrices stacked (index 0 / 1): choosing one by an index, not by
-    # rebinding an array variable, keeps the reference counting out of the step (~10 ns of ~40).
+    # The main and the last step's matrices stacked (rows 0 … n−1 / n … 2n−1): choosing one by an index, not by
+    # rebinding an array variable, keeps the reference counting out of the step (~10 ns of ~40). With a fixed n
+    # they, the state and x_free are the stack frame's: no record store can alias them, so LLVM keeps them in
+    # registers (with q from x_k directly, LTIData: Watt 25.3 → 17.4 ns a step, every step saved).
     for i in range(n):
         for j in range(n):
             PP[i, j], PP[n + i, j] = data.P[i, j], data.Pl[i, j]
@@ -1141,9 +1146,10 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
         with: the drill's step 1.6× faster); ``(0, 0)``: any. Given for nonlinear models, whose functions
         fix the dimensions anyway, for the scalar LTI loop (``n`` only: the Watt step 1.3× faster, one
         compile per ``n``), and for the ``m > 1`` LTI loop up to :data:`STACK_WORK_MAX`
-        (:func:`~nonsmooth.methods.timestepping.specialised_for`: the diode bridge's step 148–186 → 83–84 ns;
-        a 6–9 s first compile per ``(n, m)``, with Lemke and the mode operator entries compiled apart from the
-        loops — the general loop's own: docs/performance.md).
+        (:func:`~nonsmooth.methods.timestepping.specialised_for`: the diode bridge's step 148–186 → 83–84 ns,
+        then 80.6 → 54.7 ns with its work arrays and state in the stack frame; a 6–9 s first compile per
+        ``(n, m)``, with Lemke and the mode operator entries compiled apart from the loops — the general
+        loop's own: docs/performance.md).
     check_once : bool
         Compile the check of ``newton="once"`` steps (:func:`newton_once_holds`); ``False`` for a loop
         that will only run with ``max_newton > 1`` (the default Newton): 1 s less to compile.

@@ -418,7 +418,8 @@ def specialised_for(system, m: int, events: tuple = (), n: int = 0, max_newton: 
     ``n``: the number of states; a nonlinear model's loop is compiled for ``(n, m)``, an LTI system's for
     ``(n, m)`` when both are at most :data:`~nonsmooth.methods.compiled.STACK_WORK_MAX` (``n`` 0: for any).
     Fixed dimensions are compile-time constants of the loop's step: the diode bridge's (``n = 2``, ``m = 4``)
-    148–186 → 83–84 ns a step at ``h = 10⁻⁷`` (alternated), for one loop per ``(n, m)`` on a machine instead
+    148–186 → 83–84 ns a step at ``h = 10⁻⁷`` (alternated; 54.7 ns with the work in the stack frame,
+    :data:`~nonsmooth.methods.compiled.STACK_WORK_MAX`), for one loop per ``(n, m)`` on a machine instead
     of one for all (its first compile 6.2 / 6.5 s dynamic, 7.3 / 6.3 s fixed, alternated). ``max_newton > 1``:
     the loop runs full Newton only and leaves out the check of single-linearisation steps (0: unknown, the check
     is compiled).
