@@ -634,7 +634,7 @@ def test_an_lti_loop_for_its_dimensions_gives_the_dynamic_loops_trajectory_bit_f
     dynamic = timestepping.specialised_for(system, 4, n=2)
     assert dynamic.loop is not fixed.loop
     assert (dynamic.loop.py_func.__globals__["N_FIXED"], dynamic.loop.py_func.__globals__["M_FIXED"]) == (0, 0)
-    b = ns.simulate(system, x0, t_span, h=1e-6, theta=0.5)
+    b = ns.simulate(_diode_bridge(), x0, t_span, h=1e-6, theta=0.5)  # a new object: its run prepared anew
     assert np.array_equal(a.x, b.x) and np.array_equal(a.lam, b.lam) and np.array_equal(a.mode, b.mode)
 
 

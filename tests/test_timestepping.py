@@ -506,3 +506,30 @@ def test_a_stepper_takes_the_scale():
         big.step()
         small.step()
     assert np.abs(small.x / 1e-8 - big.x / 10.0).max() <= 1e-12 * np.abs(big.x).max() / 10.0
+
+
+def test_a_repeated_run_is_prepared_once_and_the_system_is_not_kept_alive():
+    """Equal calls share a Prepared run (kept weakly per system object); other options, or a bad one, do not."""
+    import gc
+    import weakref
+
+    from nonsmooth.methods import timestepping
+
+    system = _diode_bridge()
+    x0, t_span = [10.0, 0.0], (0.0, 1e-4)
+    first = ns.simulate(system, x0, t_span, h=1e-6, theta=0.5)
+    kept = dict(timestepping._PREPARED[system])
+    again = ns.simulate(system, [5.0, 0.0], t_span, h=1e-6, theta=0.5)  # another x0, the same prepared run
+    assert dict(timestepping._PREPARED[system]) == kept and len(kept) == 1
+    assert again.x[0].tolist() == [5.0, 0.0] and not np.array_equal(first.x, again.x)
+    ns.simulate(system, x0, t_span, h=2e-6, theta=0.5)  # another step: its own
+    assert len(timestepping._PREPARED[system]) == 2
+    with pytest.raises(ns.ProblemError, match="theta must be a number"):  # True == 1, but not a θ
+        ns.simulate(system, x0, t_span, h=1e-6, theta=True)
+    ns.simulate(system, x0, t_span, h=1e-6, theta=1)
+    with pytest.raises(ns.ProblemError, match="theta must be a number"):
+        ns.simulate(system, x0, t_span, h=1e-6, theta=True)
+    ref = weakref.ref(system)
+    del system, first, again
+    gc.collect()
+    assert ref() is None

@@ -641,28 +641,23 @@ def _give_back_work(make_work, n: int, m: int, work) -> None:
         kept.append(work)
 
 
-def _run_compiled(system, x0, grid, opts, rec, m, events, k_end, deadline, law0=None):
-    """The compiled loop over the chunks; returns ``(code, step, compile_time, stats, carry)``.
-
-    ``law0``: the law's normal form at ``t0`` (:class:`StepTables`'s ``first``).
+def _run_compiled(system, run: "Prepared", x0, rec, events, deadline):
+    """The compiled loop of the prepared ``run`` over its chunks; returns ``(code, step, compile_time, stats, carry)``.
 
     Calls are cut at ``k_end`` (the step cap), every :data:`TIME_SLICE` steps when a
     ``deadline`` (``time.perf_counter`` value) is set, and resumed after the event
     buffer has been drained.
     """
     t_c = time.perf_counter()
-    loop, tabulate, _, make_work = specialised_for(system, m, events.compiled if events else (), n=x0.size,
-                                                   max_newton=opts.max_newton)
+    m, k_end, opts, data, p, core_grid = run.m, run.k_end, run.opts, run.data, run.p, run.core_grid
+    loop, tabulate, _, make_work = run.spec
+    tables = StepTables(system, m, run.grid, tabulate, run.law0)
     work = (_take_work(make_work, x0.size, m),) if make_work is not None else ()
-    tables = StepTables(system, m, grid, tabulate, law0)
-    data = step_data(system, grid, opts.theta, tables.sign, m)
-    p = np.empty(0) if system.args is None else np.ascontiguousarray(system.args, dtype=float)
-    core_grid = core.StepGrid(float(grid.t0), float(grid.h), float(grid.t1), int(grid.n_steps))
     carry = core.Carry(np.ascontiguousarray(x0, dtype=float).copy(), np.zeros(m), np.zeros(m, dtype=np.int8),
                        np.zeros(4, dtype=np.int64))
     carry.counters[core.COUNT_POS] = rec.pos
     record = rec.as_record()
-    ev = events.state(x0.size) if events else core.no_events(x0.size)
+    ev = events.state(x0.size) if events else run.no_events
     compile_time = None
     code, step = core.OK, 0
     summ = np.empty(0)
@@ -676,7 +671,7 @@ def _run_compiled(system, x0, grid, opts, rec, m, events, k_end, deadline, law0=
             args = (a, b, core_grid, opts, data, p, _tail(tab, a - k0), carry, record, summ, ev, *work)
             if compile_time is None:
                 compile_time = core.warm_up(loop, *args)
-                compile_time = time.perf_counter() - t_c if compile_time else 0.0
+                compile_time = time.perf_counter() - t_c + run.specialise_time if compile_time else 0.0
             code, step = loop(*args)
             if code == core.EVENTS_PENDING:
                 if events.drain(ev):
@@ -824,66 +819,26 @@ def simulate_timestepping(
         warnings.warn("save_at is deprecated: use t_eval (the name of scipy and of every method here)",
                       DeprecationWarning, stacklevel=3)
         t_eval = save_at
-    h = positive(h, "h")
-    theta = unit_interval(theta, "theta")
-    if newton not in NEWTON_MODES:
-        raise ProblemError(f"newton must be one of {NEWTON_MODES}, got {newton!r}")
-    tol = positive(tol, "tol")
-    scale = positive(scale, "scale")
-    newton_tol = positive(newton_tol, "newton_tol")
-    max_newton = positive_int(max_newton, "max_newton")
-    if max_steps is not None:
-        max_steps = positive_int(max_steps, "max_steps")
-    if time_limit is not None:
-        time_limit = positive(time_limit, "time_limit")
-    if throw not in (True, False):
-        raise ProblemError(f"throw must be True or False, got {throw!r}")
-    specs = normalise_events(events)
-    if not hasattr(system, "dimensions"):
-        raise ProblemError(f"system must be a LinearSystem or NonlinearSystem, got {type(system).__name__}")
-    if compiled not in (None, True, False):
-        raise ProblemError(f"compiled must be None, True or False, got {compiled!r}")
-    n, m = system.dimensions(x0)
-    if h > (t_span[1] - t_span[0]):
-        raise ProblemError(f"h = {h} exceeds the length of t_span = {t_span}")
-    grid = Grid.build(t_span, h)
-    k_end = grid.n_steps if max_steps is None else min(grid.n_steps, max_steps)
-    positive_int(save_every, "save_every")
-    t_eval = eval_times(grid, t_eval)  # checked before check_fits counts it
-    Recorder.check_fits(grid, save_every, t_eval, n, m)
-    idx, save_times = save_indices(grid, save_every, t_eval)
-    law0 = system.law_arrays(m, grid.t0)
-    monotone = law0.monotone
-    use_compiled, reason = choose_loop(system, m, monotone, backend, backend_options, compiled)
-    step_events = StepEvents(specs, system, grid, x0) if specs else None
-    if use_compiled and step_events:
-        step_events.compiled, why = compiled_events(specs, system, grid.t0, x0)
-        if why:
-            if compiled:
-                raise ProblemError(f"compiled=True is not possible here: {why}")
-            use_compiled, reason = False, why + "; numba functions run compiled"
-    unique = None
-    if use_compiled and system.is_linear and m > 1:
-        unique, why = lti_uniqueness(system, grid, theta, m, law0.sign)
-        if why:
-            if compiled:
-                raise ProblemError(f"compiled=True is not possible here: {why}")
-            use_compiled, reason = False, why
-    if use_compiled and not system.is_linear:
-        _per_system(_MODEL_CHECKED, system, x0.size, lambda: check_model(system, x0, grid.t0))
-    rec = Recorder(idx, n, m)
+    options = dict(h=h, theta=theta, backend=backend, backend_options=backend_options, tol=tol, scale=scale,
+                   compiled=compiled, save_every=save_every, t_eval=t_eval, events=events, newton=newton,
+                   newton_tol=newton_tol, max_newton=max_newton, max_steps=max_steps, time_limit=time_limit,
+                   throw=throw)
+    run = _prepared(system, x0, t_span, options)
+    n, m, grid, theta, use_compiled = run.n, run.m, run.grid, run.theta, run.use_compiled
+    step_events = run.step_events() if run.specs else None
+    if step_events is not None and use_compiled:
+        step_events.compiled = run.compiled_events
+    rec = Recorder(run.idx, n, m)
     if rec.wants(0):
         y0 = system.g_at(grid.t0, x0) if not system.is_linear else system.C @ x0 + system.input_e(grid.t0)
         rec.store(x0, np.full(m, np.nan), y0, np.zeros(m, np.int8), 0.0, 0, 0, False)
 
     wall = time.perf_counter()
-    deadline = None if time_limit is None else wall + time_limit
-    extras: dict = {"h": h, "theta": theta, "loop": "compiled" if use_compiled else "numpy"}
+    deadline = None if run.time_limit is None else wall + run.time_limit
+    extras: dict = {"h": run.h, "theta": theta, "loop": "compiled" if use_compiled else "numpy"}
     failure = None
     if use_compiled:
-        opts = step_options(system, theta, tol, newton, newton_tol, max_newton, scale)
-        code, step, compile_time, stats, carry = _run_compiled(system, x0, grid, opts, rec, m, step_events, k_end,
-                                                               deadline, law0)
+        code, step, compile_time, stats, carry = _run_compiled(system, run, x0, rec, step_events, deadline)
         x_end, lam_end, mode_end = carry.x, carry.lam, carry.mode
         msg = ""
         backend_name = "closed_form (compiled)" if m == 1 else "lemke (compiled)"
@@ -891,22 +846,35 @@ def simulate_timestepping(
         if m > 1:
             extras.update(stats)
             if system.is_linear:  # True: one solution per step; None: monotone, a convex solution set
-                extras["p_matrix"] = unique
+                extras["p_matrix"] = run.unique
     else:
-        extras["loop_reason"] = reason
-        tables = StepTables(system, m, grid, first=law0)
-        solver = stepping.StepSolver(get_backend(backend, **(backend_options or {})), tol, system.is_linear,
-                                     tables.sign, scale)
+        extras["loop_reason"] = run.reason
+        tables = StepTables(system, m, grid, first=run.law0)
+        solver = stepping.StepSolver(get_backend(backend, **(backend_options or {})), run.tol, system.is_linear,
+                                     tables.sign, run.scale)
         provider = (stepping.LTIProvider(system, grid, theta) if system.is_linear
                     else stepping.NewtonProvider(system, m, theta))
         x_end, lam_end, mode_end = x0.astype(float).copy(), np.zeros(m), np.zeros(m, dtype=np.int8)
-        max_it = 1 if (system.is_linear or newton == "once") else max_newton
-        code, step, msg = stepping.run(provider, solver, tables, grid, theta, newton_tol, max_it, rec, x_end, lam_end,
-                                       mode_end, np.zeros(2, dtype=np.int64), events=step_events, k_end=k_end,
-                                       deadline=deadline)
+        max_it = 1 if (system.is_linear or run.newton == "once") else run.max_newton
+        code, step, msg = stepping.run(provider, solver, tables, grid, theta, run.newton_tol, max_it, rec, x_end,
+                                       lam_end, mode_end, np.zeros(2, dtype=np.int64), events=step_events,
+                                       k_end=run.k_end, deadline=deadline)
         if code == core.MODEL_ERROR:
             failure, msg = msg, str(msg)
         backend_name = solver.name
+    return _finish(system, run, rec, code, step, msg, failure, wall, extras, backend_name, step_events, x_end,
+                   lam_end, mode_end)
+
+
+def _finish(system, run, rec, code, step, msg, failure, wall, extras, backend_name, step_events, x_end, lam_end,
+            mode_end) -> SimulationResult:
+    """The result of a finished loop.
+
+    Its status and message (raised as the run's error with ``throw``), and the kept steps (ended at a terminal
+    event or where a limit stopped it; at ``t_eval``'s times).
+    """
+    grid, m, k_end, max_steps, time_limit = run.grid, run.m, run.k_end, run.max_steps, run.time_limit
+    max_newton, throw, save_times = run.max_newton, run.throw, run.save_times
     wall = time.perf_counter() - wall
     if code == core.OK and k_end < grid.n_steps:
         code, step = core.MAX_STEPS, k_end
@@ -950,6 +918,107 @@ def simulate_timestepping(
         x_events=step_events.log.x_events() if step_events else (), **fields,
     )
 
+
+class Prepared:
+    """What a run needs that its initial state's values do not change.
+
+    The options checked, the grid and the kept steps, the law at ``t0``, the loop chosen (and why) and, for
+    the compiled loop, its specialisation, tables, step data and parameters. Kept per system object (systems
+    are frozen) and options when there are no events, ``t_eval`` or ``backend_options`` (:func:`_prepared`): a
+    repeated call — a sweep, a benchmark, a script's loop — builds only its record, carry and result.
+    """
+
+    def __init__(self, system, x0, t_span, options):
+        o = options
+        self.h = h = positive(o["h"], "h")
+        self.theta = theta = unit_interval(o["theta"], "theta")
+        self.newton = newton = o["newton"]
+        if newton not in NEWTON_MODES:
+            raise ProblemError(f"newton must be one of {NEWTON_MODES}, got {newton!r}")
+        self.tol = positive(o["tol"], "tol")
+        self.scale = positive(o["scale"], "scale")
+        self.newton_tol = positive(o["newton_tol"], "newton_tol")
+        self.max_newton = positive_int(o["max_newton"], "max_newton")
+        max_steps, time_limit, throw = o["max_steps"], o["time_limit"], o["throw"]
+        self.max_steps = None if max_steps is None else positive_int(max_steps, "max_steps")
+        self.time_limit = None if time_limit is None else positive(time_limit, "time_limit")
+        if throw not in (True, False):
+            raise ProblemError(f"throw must be True or False, got {throw!r}")
+        self.throw = throw
+        self.specs = specs = normalise_events(o["events"])
+        if not hasattr(system, "dimensions"):
+            raise ProblemError(f"system must be a LinearSystem or NonlinearSystem, got {type(system).__name__}")
+        compiled = o["compiled"]
+        if compiled not in (None, True, False):
+            raise ProblemError(f"compiled must be None, True or False, got {compiled!r}")
+        self.n, self.m = n, m = system.dimensions(x0)
+        if h > (t_span[1] - t_span[0]):
+            raise ProblemError(f"h = {h} exceeds the length of t_span = {t_span}")
+        self.grid = grid = Grid.build(t_span, h)
+        self.k_end = grid.n_steps if self.max_steps is None else min(grid.n_steps, self.max_steps)
+        save_every = positive_int(o["save_every"], "save_every")
+        t_eval = eval_times(grid, o["t_eval"])  # checked before check_fits counts it
+        Recorder.check_fits(grid, save_every, t_eval, n, m)
+        self.idx, self.save_times = save_indices(grid, save_every, t_eval)
+        self.law0 = law0 = system.law_arrays(m, grid.t0)
+        use_compiled, reason = choose_loop(system, m, law0.monotone, o["backend"], o["backend_options"], compiled)
+        self._events = StepEvents(specs, system, grid, x0) if specs else None
+        self.compiled_events = ()
+        if use_compiled and specs:
+            self.compiled_events, why = compiled_events(specs, system, grid.t0, x0)
+            if why:
+                if compiled:
+                    raise ProblemError(f"compiled=True is not possible here: {why}")
+                use_compiled, reason = False, why + "; numba functions run compiled"
+        self.unique = None
+        if use_compiled and system.is_linear and m > 1:
+            self.unique, why = lti_uniqueness(system, grid, theta, m, law0.sign)
+            if why:
+                if compiled:
+                    raise ProblemError(f"compiled=True is not possible here: {why}")
+                use_compiled, reason = False, why
+        if use_compiled and not system.is_linear:
+            _per_system(_MODEL_CHECKED, system, x0.size, lambda: check_model(system, x0, grid.t0))
+        self.use_compiled, self.reason = use_compiled, reason
+        if use_compiled:  # nothing here refers to the system: it keys the dictionary this is kept in, weakly
+            self.opts = step_options(system, theta, self.tol, newton, self.newton_tol, self.max_newton, self.scale)
+            t_s = time.perf_counter()
+            self.spec = specialised_for(system, m, self.compiled_events, n=n, max_newton=self.opts.max_newton)
+            self.specialise_time = time.perf_counter() - t_s  # part of a first run's compile time
+            self.data = step_data(system, grid, theta, np.ascontiguousarray(law0.sign, dtype=float), m)
+            self.p = np.empty(0) if system.args is None else np.ascontiguousarray(system.args, dtype=float)
+            self.core_grid = core.StepGrid(float(grid.t0), float(grid.h), float(grid.t1), int(grid.n_steps))
+            self.no_events = core.no_events(n)  # shared: the loop never writes it (no user events)
+
+    def step_events(self):
+        """The run's :class:`StepEvents` (only a run with events has them: such a run is never kept)."""
+        events, self._events = self._events, None
+        return events
+
+
+#: :class:`Prepared` runs per system object (:func:`_per_system`).
+_PREPARED: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+#: Options whose value keys a kept :class:`Prepared` (with its type: ``1`` and ``True`` are not the same option).
+_PREPARED_OPTIONS = ("h", "theta", "backend", "tol", "scale", "compiled", "save_every", "newton", "newton_tol",
+                     "max_newton", "max_steps", "time_limit", "throw")
+
+
+def _prepared(system, x0, t_span, options) -> Prepared:
+    """The :class:`Prepared` run of ``system`` for these options.
+
+    Kept per system object and options (of plain values: numbers, strings, ``None``) when there are no
+    events, no ``t_eval`` and no ``backend_options``.
+    """
+    if options["events"] is not None or options["t_eval"] is not None or options["backend_options"] is not None:
+        return Prepared(system, x0, t_span, options)
+    values = tuple(options[name] for name in _PREPARED_OPTIONS) + (t_span[0], t_span[1])
+    if not all(v is None or type(v) in (int, float, str, bool) for v in values):
+        return Prepared(system, x0, t_span, options)
+    key = (x0.size,) + tuple((type(v), v) for v in values)
+    try:
+        return _per_system(_PREPARED, system, key, lambda: Prepared(system, x0, t_span, options))
+    except TypeError:  # not a system (weak references to it not possible): Prepared names the error
+        return Prepared(system, x0, t_span, options)
 
 def _end_at_event(system, m, stop, t, fields, rec, lam_end, mode_end):
     """The kept steps up to the terminal event's time, and the event's point ``(t*, x*)`` appended.
