@@ -1001,6 +1001,8 @@ _PREPARED: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 #: Options whose value keys a kept :class:`Prepared` (with its type: ``1`` and ``True`` are not the same option).
 _PREPARED_OPTIONS = ("h", "theta", "backend", "tol", "scale", "compiled", "save_every", "newton", "newton_tol",
                      "max_newton", "max_steps", "time_limit", "throw")
+#: The option values a kept :class:`Prepared` is keyed on (hashable, compared by value).
+_PLAIN = (int, float, str, bool, np.float64, np.int64)
 
 
 def _prepared(system, x0, t_span, options) -> Prepared:
@@ -1009,16 +1011,14 @@ def _prepared(system, x0, t_span, options) -> Prepared:
     Kept per system object and options (of plain values: numbers, strings, ``None``) when there are no
     events, no ``t_eval`` and no ``backend_options``.
     """
-    if options["events"] is not None or options["t_eval"] is not None or options["backend_options"] is not None:
-        return Prepared(system, x0, t_span, options)
     values = tuple(options[name] for name in _PREPARED_OPTIONS) + (t_span[0], t_span[1])
-    if not all(v is None or type(v) in (int, float, str, bool) for v in values):
+    if (not isinstance(system, (LinearSystem, NonlinearSystem))  # not a system: Prepared names the error
+            or options["events"] is not None or options["t_eval"] is not None
+            or options["backend_options"] is not None or not all(v is None or type(v) in _PLAIN for v in values)):
         return Prepared(system, x0, t_span, options)
     key = (x0.size,) + tuple((type(v), v) for v in values)
-    try:
-        return _per_system(_PREPARED, system, key, lambda: Prepared(system, x0, t_span, options))
-    except TypeError:  # not a system (weak references to it not possible): Prepared names the error
-        return Prepared(system, x0, t_span, options)
+    return _per_system(_PREPARED, system, key, lambda: Prepared(system, x0, t_span, options))
+
 
 def _end_at_event(system, m, stop, t, fields, rec, lam_end, mode_end):
     """The kept steps up to the terminal event's time, and the event's point ``(t*, x*)`` appended.
