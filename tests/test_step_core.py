@@ -681,3 +681,9 @@ def test_pooled_work_arrays_carry_nothing_from_one_system_to_the_next(monkeypatc
     run(first)  # fresh arrays: the first circuit's operators in them
     stale = run(second)  # the other circuit's operators: guesses that fail their check, Lemke instead
     assert stale.extras["lemke_calls"] != alone.extras["lemke_calls"] or not np.array_equal(alone.x, stale.x)
+
+
+def test_the_scalar_lti_loop_needs_its_number_of_states():
+    """The scalar LTI loop keeps its state in its stack frame, sized at compile time: no loop for any ``n``."""
+    with pytest.raises(ValueError, match="scalar LTI loop is compiled for its number of states"):
+        core.specialise("lti_scalar", {}, dims=(0, 0))

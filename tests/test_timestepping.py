@@ -533,3 +533,13 @@ def test_a_repeated_run_is_prepared_once_and_the_system_is_not_kept_alive():
     del system, first, again
     gc.collect()
     assert ref() is None
+
+
+def test_a_kept_run_still_checks_the_initial_states_shape():
+    """The prepared run is keyed on the shape of ``x0``: a column after a vector is refused, not stepped."""
+    from nonsmooth.methods import timestepping
+
+    system = _diode_bridge()
+    timestepping.simulate_timestepping(system, np.array([10.0, 0.0]), (0.0, 1e-5), h=1e-6, theta=0.5)
+    with pytest.raises(ns.ProblemError, match="x0 must have length n = 2"):
+        timestepping.simulate_timestepping(system, np.array([[10.0], [0.0]]), (0.0, 1e-5), h=1e-6, theta=0.5)

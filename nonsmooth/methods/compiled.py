@@ -529,23 +529,15 @@ def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
     idx, out_x, out_lam, out_y, out_mode, out_res, out_iter, out_newton, out_amb = rec
     theta, tol, newton_tol, max_newton, scale = opts
     t0, h, t1, n_steps = grid
-    n = N_FIXED if N_FIXED > 0 else x_carry.shape[0]
-    if N_FIXED > 0:
-        x = stack_array(x_carry, N_FIXED, 0)
-        xf = stack_array(x_carry, N_FIXED, 0)
-        PP = stack_array(data.P, N_FIXED_2, N_FIXED)
-        SS = stack_array(data.P, N_FIXED_2, N_FIXED)
-        CB = stack_array(data.P, N_FIXED_2, 2)
-        Q = stack_array(x_carry, N_FIXED_2, 0)
-        for i in range(n):
-            x[i] = x_carry[i]
-    else:
-        x = x_carry
-        xf = np.empty(n)
-        PP = np.empty((2 * n, n))
-        SS = np.empty((2 * n, n))
-        CB = np.empty((2 * n, 2))
-        Q = np.empty(2 * n)
+    n = N_FIXED  # always compiled for its n (specialise)
+    x = stack_array(x_carry, N_FIXED, 0)
+    xf = stack_array(x_carry, N_FIXED, 0)
+    PP = stack_array(data.P, N_FIXED_2, N_FIXED)
+    SS = stack_array(data.P, N_FIXED_2, N_FIXED)
+    CB = stack_array(data.P, N_FIXED_2, 2)
+    Q = stack_array(x_carry, N_FIXED_2, 0)
+    for i in range(n):
+        x[i] = x_carry[i]
     x_old = np.empty(n if HAS_EVENTS else 0)
     s = data.sign[0]
     M_main, M_last = data.Ms[0, 0], data.Msl[0, 0]
@@ -558,9 +550,9 @@ def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
     rows = lbs.shape[0]
     lb, ub, slb, sub = lbs[0, 0], ubs[0, 0], slbs[0, 0], subs[0, 0]
     # The main and the last step's matrices stacked (rows 0 … n−1 / n … 2n−1): choosing one by an index, not by
-    # rebinding an array variable, keeps the reference counting out of the step (~10 ns of ~40). With a fixed n
-    # they, the state and x_free are the stack frame's: no record store can alias them, so LLVM keeps them in
-    # registers (with q from x_k directly, LTIData: Watt 25.3 → 17.4 ns a step, every step saved).
+    # rebinding an array variable, keeps the reference counting out of the step (~10 ns of ~40). They, the state
+    # and x_free are the stack frame's: no record store can alias them, so LLVM keeps them in registers (with q
+    # from x_k directly, LTIData: Watt 25.3 → 17.4 ns a step, every step saved).
     for i in range(n):
         for j in range(n):
             PP[i, j], PP[n + i, j] = data.P[i, j], data.Pl[i, j]
@@ -645,9 +637,8 @@ def lti_scalar_run(k0, k1, grid, opts, data, p, tab, carry, rec, summ, ev):
         if events > 0:
             code, step = EVENTS_PENDING, k + 1
             break
-    if N_FIXED > 0:
-        for i in range(n):
-            x_carry[i] = x[i]
+    for i in range(n):
+        x_carry[i] = x[i]
     lam_arr[0], mode_arr[0] = lam, mode
     counters[COUNT_POS] = pos
     return code, step
@@ -1144,7 +1135,7 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
     dims : (n, m)
         Compile the loop for ``n`` states and ``m`` law components (constants LLVM unrolls the loops
         with: the drill's step 1.6× faster); ``(0, 0)``: any. Given for nonlinear models, whose functions
-        fix the dimensions anyway, for the scalar LTI loop (``n`` only: the Watt step 1.3× faster, one
+        fix the dimensions anyway, for the scalar LTI loop (required: ``(n, 1)``; the Watt step 1.3× faster, one
         compile per ``n``), and for the ``m > 1`` LTI loop up to :data:`STACK_WORK_MAX`
         (:func:`~nonsmooth.methods.timestepping.specialised_for`: the diode bridge's step 148–186 → 83–84 ns,
         then 80.6 → 54.7 ns with its work arrays and state in the stack frame; a 6–9 s first compile per
@@ -1154,6 +1145,8 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
         Compile the check of ``newton="once"`` steps (:func:`newton_once_holds`); ``False`` for a loop
         that will only run with ``max_newton > 1`` (the default Newton): 1 s less to compile.
     """
+    if kind == "lti_scalar" and not int(dims[0]) > 0:
+        raise ValueError(f"the scalar LTI loop is compiled for its number of states: dims = (n, 1), got {dims}")
     bounds = bounds or {}
     slots = {**user, **bounds, **{f"EVENT_{i:03d}": fn for i, fn in enumerate(events)}}
     scalar = scalar or kind == "lti_scalar"

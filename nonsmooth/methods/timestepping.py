@@ -416,7 +416,8 @@ def specialised_for(system, m: int, events: tuple = (), n: int = 0, max_newton: 
     """The compiled loop (and tabulator, batch kernel) of ``system``'s model and events: built once per model.
 
     ``n``: the number of states; a nonlinear model's loop is compiled for ``(n, m)``, an LTI system's for
-    ``(n, m)`` when both are at most :data:`~nonsmooth.methods.compiled.STACK_WORK_MAX` (``n`` 0: for any).
+    ``(n, m)`` when both are at most :data:`~nonsmooth.methods.compiled.STACK_WORK_MAX` (``n`` 0: for any; an
+    LTI system with ``m = 1`` needs its ``n``).
     Fixed dimensions are compile-time constants of the loop's step: the diode bridge's (``n = 2``, ``m = 4``)
     148–186 → 83–84 ns a step at ``h = 10⁻⁷`` (alternated; 54.7 ns with the work in the stack frame,
     :data:`~nonsmooth.methods.compiled.STACK_WORK_MAX`), for one loop per ``(n, m)`` on a machine instead
@@ -828,6 +829,7 @@ def simulate_timestepping(
     step_events = run.step_events() if run.specs else None
     if step_events is not None and use_compiled:
         step_events.compiled = run.compiled_events
+    Recorder.check_fits(grid, run.save_every, run.t_eval, n, m)  # again: a kept run's record, in today's memory
     rec = Recorder(run.idx, n, m)
     if rec.wants(0):
         y0 = system.g_at(grid.t0, x0) if not system.is_linear else system.C @ x0 + system.input_e(grid.t0)
@@ -956,9 +958,9 @@ class Prepared:
             raise ProblemError(f"h = {h} exceeds the length of t_span = {t_span}")
         self.grid = grid = Grid.build(t_span, h)
         self.k_end = grid.n_steps if self.max_steps is None else min(grid.n_steps, self.max_steps)
-        save_every = positive_int(o["save_every"], "save_every")
-        t_eval = eval_times(grid, o["t_eval"])  # checked before check_fits counts it
-        Recorder.check_fits(grid, save_every, t_eval, n, m)
+        self.save_every = save_every = positive_int(o["save_every"], "save_every")
+        self.t_eval = t_eval = eval_times(grid, o["t_eval"])  # checked before check_fits counts it
+        Recorder.check_fits(grid, save_every, t_eval, n, m)  # before save_indices allocates the kept indices
         self.idx, self.save_times = save_indices(grid, save_every, t_eval)
         self.law0 = law0 = system.law_arrays(m, grid.t0)
         use_compiled, reason = choose_loop(system, m, law0.monotone, o["backend"], o["backend_options"], compiled)
@@ -1016,7 +1018,7 @@ def _prepared(system, x0, t_span, options) -> Prepared:
             or options["events"] is not None or options["t_eval"] is not None
             or options["backend_options"] is not None or not all(v is None or type(v) in _PLAIN for v in values)):
         return Prepared(system, x0, t_span, options)
-    key = (x0.size,) + tuple((type(v), v) for v in values)
+    key = (x0.shape,) + tuple((type(v), v) for v in values)
     return _per_system(_PREPARED, system, key, lambda: Prepared(system, x0, t_span, options))
 
 
