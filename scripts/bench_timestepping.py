@@ -40,9 +40,17 @@ Siconos is importable only from the system interpreter (``--siconos-python``,
 default ``/usr/bin/python3``); its halves run as subprocesses that print JSON,
 and are skipped (with a message) when it is absent. Every timing is repeated
 ``--repeats`` rounds, interleaved ours/Siconos round by round so both see the same
-machine load, each side running twice back to back in a round (``Bench``: a run
-timed right after waiting idle for the other side's subprocess starts on a
-sleeping machine); the tables give the best and the median, and the ratios use
+machine load. A timed sample of either side spans at least ``--window`` seconds
+of wall clock (default 0.02): each of Siconos' step loops does (its shortest
+here, the bridge's 5 000 steps, takes ≈ 25 ms), and a shorter call of ours is
+repeated back to back within the window, the sample being the window's time per
+call (``Bench``). A lone 0.3 ms call timed right after Siconos' subprocess
+measures the machine's caches and wake-up more than the engine — 2–3× slower
+than the same call back to back — while Siconos' 25 ms loop hardly sees them;
+windows of equal length give both sides the same share. Each side takes two
+samples a round; the first call of ours after the other side's subprocess is
+also kept alone (the "first call" ratio of the goals' table, the measurement of
+the earlier runs). The tables give the best and the median, and the ratios use
 the best (the least disturbed run on a shared machine). Our times are taken around
 the whole ``simulate()`` call (validation, one-step matrices, tables, the
 loop, the result); Siconos' around its step loop only (model construction
@@ -60,7 +68,7 @@ at every step, and (Watt) both against a fine reference (ours at h/100).
 
 Usage::
 
-    .venv/bin/python scripts/bench_timestepping.py [--quick] [--out FILE.md] [--repeats N]
+    .venv/bin/python scripts/bench_timestepping.py [--quick] [--out FILE.md] [--repeats N] [--window S]
 """
 
 from __future__ import annotations
@@ -106,9 +114,14 @@ def parse_args(argv=None):
                    help="OPENBLAS/OMP/MKL_NUM_THREADS of the Siconos subprocesses (default 1: on a shared 2-core "
                         "machine a second BLAS thread makes Siconos' LCP steps wait, halving its wall-clock rate; "
                         "0: leave as is)")
+    p.add_argument("--window", type=float, default=Bench.WINDOW,
+                   help=f"least wall-clock seconds of one timed sample (default {Bench.WINDOW:g}): shorter calls of "
+                        "ours are repeated back to back within it; 0: every call its own sample")
     args = p.parse_args(argv)
     if args.repeats < 1:
         p.error("--repeats must be >= 1")
+    if not (args.window >= 0 and math.isfinite(args.window)):
+        p.error("--window must be a finite number of seconds >= 0")
     return args
 
 
@@ -188,17 +201,20 @@ def run_siconos(python: str, script: str, options: dict, sample_steps, timeout: 
 
 
 class Timings:
-    """Wall and CPU times of one configuration over the repeats."""
+    """Wall and CPU times per run of one configuration, a sample per :class:`Bench` window."""
 
     def __init__(self, label: str):
         self.label, self.steps, self.walls, self.cpus, self.note = label, None, [], [], ""
-        self.first_walls: list[float] = []  # the first run of each round's pair (Bench.BACK_TO_BACK)
+        self.first_walls: list[float] = []  # the first run of each round alone (right after the other side)
+        self.calls: list[int] = []  # runs per sample
 
-    def add(self, wall_cpu: tuple[float, float], steps: int, first: bool = True):
+    def add(self, wall_cpu: tuple[float, float], steps: int, calls: int = 1, first: float | None = None):
+        """A sample: ``wall_cpu`` per run over ``calls`` runs; ``first``: the round's first run alone [s]."""
         self.walls.append(wall_cpu[0])
         self.cpus.append(wall_cpu[1])
-        if first:
-            self.first_walls.append(wall_cpu[0])
+        self.calls.append(calls)
+        if first is not None:
+            self.first_walls.append(first)
         self.steps = steps
 
     @property
@@ -223,7 +239,7 @@ class Timings:
 
     @property
     def first_rate(self):
-        """Steps/s of the best first run of a round (the only run per round before 2026-12-18)."""
+        """Steps/s of the best first run of a round, timed alone (the measurement of the runs before 2026-12-24)."""
         return self.steps / min(self.first_walls) if self.first_walls else math.nan
 
 
@@ -234,6 +250,22 @@ def timed(fn):
     return (time.perf_counter() - t0, time.process_time() - c0), out
 
 
+def windowed(fn, window: float):
+    """``fn()`` back to back until ``window`` seconds have passed (once if it alone lasts that long).
+
+    Returns ``((wall, CPU) per call, calls, the first call's wall time, the last result)``.
+    """
+    t0, c0 = time.perf_counter(), time.process_time()
+    out = fn()
+    first = elapsed = time.perf_counter() - t0
+    calls = 1
+    while elapsed < window:
+        out = fn()
+        calls += 1
+        elapsed = time.perf_counter() - t0
+    return (elapsed / calls, (time.process_time() - c0) / calls), calls, first, out
+
+
 def sample_steps_for(K: int, n: int = 20, extra=()) -> list[int]:
     return sorted({max(1, round(K * (i + 1) / n)) for i in range(n)} | {K} | set(extra))
 
@@ -241,19 +273,23 @@ def sample_steps_for(K: int, n: int = 20, extra=()) -> list[int]:
 class Bench:
     """Interleaved rounds: every ours configuration, then every Siconos one, ``R`` times.
 
-    In each round each side runs :attr:`BACK_TO_BACK` times back to back — ours that many ``simulate()``
-    calls, Siconos that many model builds and step loops in its one process — and every run counts. A
-    single run per round timed ours always right after waiting idle for Siconos' subprocess, while Siconos'
-    loop starts right after its own model construction: a 1 ms call of ours (the diode bridge's 5 000 steps)
-    took 1.8–2.0 ms there against 1.2 ms back to back, and as much after a 60 ms ``time.sleep`` — the machine
-    waking up, not the engines. The first run of each pair is kept apart (:attr:`Timings.first_rate`) and
-    reported beside the goals, so the two methods can be compared.
+    In each round each side takes :attr:`SAMPLES` samples back to back — ours that many windows of
+    ``simulate()`` calls, Siconos that many model builds and step loops in its one process. A sample spans at
+    least ``window`` seconds (:attr:`WINDOW` by default): a call of ours shorter than that is repeated back to
+    back and the sample is the window's time per call, its first call included; every Siconos loop of this
+    benchmark is that long by itself. One run of a 0.3 ms call of ours (the diode bridge's 5 000 steps) right
+    after Siconos' subprocess took 0.8–1.2 ms, the second 0.4–0.75 ms and the mean of a 25 ms window
+    0.33–0.54 ms (2026-12-24), and a single run right after a 60 ms ``time.sleep`` is as slow: the machine's
+    caches and wake-up, which Siconos' 25 ms loop spreads over its whole length. The first run of ours in each
+    round is also kept alone (:attr:`Timings.first_rate`), the one-run-per-round measurement of the earlier
+    reports.
     """
 
-    BACK_TO_BACK = 2
+    SAMPLES = 2
+    WINDOW = 0.02
 
-    def __init__(self, R: int, siconos_python: str | None, say):
-        self.R, self.python, self.say = R, siconos_python, say
+    def __init__(self, R: int, siconos_python: str | None, say, window: float = WINDOW):
+        self.R, self.python, self.say, self.window = R, siconos_python, say, window
 
     def run(self, ours: dict, siconos: dict):
         """``ours``: key → (label, thunk); ``siconos``: key → (label, script, options, sample_steps)."""
@@ -262,21 +298,21 @@ class Bench:
         results, runs, failed = {}, {}, {}
         for _ in range(self.R):
             for key, (_, thunk) in ours.items():
-                for i in range(self.BACK_TO_BACK):
-                    wall, res = timed(thunk)
-                    rows[key].add(wall, res.n_steps, first=i == 0)
+                for i in range(self.SAMPLES):
+                    per_call, calls, first, res = windowed(thunk, self.window)
+                    rows[key].add(per_call, res.n_steps, calls, first if i == 0 else None)
                 results[key] = res
             for key, (_, script, options, steps) in siconos.items():
                 if key in failed or self.python is None:
                     continue
                 try:
-                    out = run_siconos(self.python, script, options | {"repeats": self.BACK_TO_BACK}, steps)
+                    out = run_siconos(self.python, script, options | {"repeats": self.SAMPLES}, steps)
                 except (RuntimeError, subprocess.TimeoutExpired, ValueError) as exc:
                     failed[key] = str(exc)
                     self.say(f"(Siconos {key} failed: {exc})")
                     continue
                 for i, wall_cpu in enumerate(zip(out["walls"], out["cpus"])):
-                    rows[key].add(wall_cpu, out["steps"], first=i == 0)
+                    rows[key].add(wall_cpu, out["steps"], first=wall_cpu[0] if i == 0 else None)
                 runs.setdefault(key, out)
         return rows, results, runs
 
@@ -411,13 +447,14 @@ def ratio(a: Timings, b: Timings | None, cpu: bool = False) -> float:
 
 
 def table(rows: list[Timings], reference: Timings | None) -> list[str]:
-    out = ["| configuration | steps | best [s] | median [s] | steps/s (best) | ns/step | × Siconos "
+    out = ["| configuration | steps | runs/sample | best [s] | median [s] | steps/s (best) | ns/step | × Siconos "
            "| CPU steps/s (best) | × Siconos (CPU) |",
-           "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+           "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for t in rows:
         if not t.ok:
             continue
-        out.append(f"| {t.label}{(' — ' + t.note) if t.note else ''} | {t.steps or 0:,} | {fmt_s(t.best)} | "
+        out.append(f"| {t.label}{(' — ' + t.note) if t.note else ''} | {t.steps or 0:,} | "
+                   f"{min(t.calls)}–{max(t.calls)} | {fmt_s(t.best)} | "
                    f"{fmt_s(t.median)} | {fmt_rate(t.rate)} | {1e9 / t.rate:,.0f} | {fmt_ratio(ratio(t, reference))} | "
                    f"{fmt_rate(t.cpu_rate)} | {fmt_ratio(ratio(t, reference, cpu=True))} |")
     return out
@@ -463,7 +500,7 @@ def main(argv=None):  # noqa: C901 - one linear report
     accuracy: list[tuple] = []  # (problem, comparison, x diff, λ diff, tolerance[, judged on x only])
 
     have_siconos, sic_info = (False, "--no-siconos") if args.no_siconos else siconos_available(args.siconos_python)
-    bench = Bench(R, args.siconos_python if have_siconos else None, say)
+    bench = Bench(R, args.siconos_python if have_siconos else None, say, args.window)
     head, dirty = git_state()
     digests = source_digests()
     load_start = uptime()
@@ -481,10 +518,12 @@ def main(argv=None):  # noqa: C901 - one linear report
                 if have_siconos else f"not found, skipped ({sic_info})")
     say(f"- Siconos: {sic_line}; BLAS threads: "
         f"{args.siconos_blas_threads if args.siconos_blas_threads else 'default'}")
-    say(f"- repeats: {R} rounds, interleaved ours/Siconos round by round, each side {Bench.BACK_TO_BACK} runs back to "
-        "back in a round (ours: `simulate()` calls; Siconos: model builds and loops in one process); ratios from "
-        "the best run (wall clock), medians shown; the goals' table also gives the ratio of the best first runs "
-        "of the pairs (one run per round, as before 2026-12-18); CPU columns: process CPU time (less sensitive to "
+    say(f"- repeats: {R} rounds, interleaved ours/Siconos round by round, each side {Bench.SAMPLES} samples back to "
+        f"back in a round, each sample at least {args.window * 1e3:g} ms of wall clock (ours: `simulate()` calls "
+        "repeated back to back within the window, the sample their time per call; Siconos: a model build and loop "
+        "in one process, every loop that long by itself); ratios from the best sample (wall clock), medians shown; "
+        "the goals' table also gives the ratio of the best first runs of the rounds timed alone (ours right after "
+        "Siconos' subprocess: the measurement before 2026-12-24); CPU columns: process CPU time (less sensitive to "
         "other users of the machine). Ours: the whole `simulate()` call; Siconos: its step loop only.")
     say()
 
@@ -762,7 +801,7 @@ def main(argv=None):  # noqa: C901 - one linear report
     say("## Summary against the issue's goals")
     say()
     say("| problem | configuration | steps | ours steps/s | Siconos steps/s | × Siconos (wall) | × Siconos (CPU) "
-        "| × Siconos (first of each pair) | goal | met |")
+        "| × Siconos (first runs alone) | goal | met |")
     say("|---|---|---:|---:|---:|---:|---:|---:|---:|---|")
     for prob, cfg, ours_t, sic_t, goal in summary:
         rr = ratio(ours_t, sic_t)
