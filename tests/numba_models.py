@@ -191,3 +191,38 @@ def e_offset(t, p):
 def event_level(t, x, p):
     """An event ``x1 − p[3]`` (reads ``p[3]``: past the oscillator's three parameters)."""
     return x[0] - p[3]
+
+
+@numba.njit(cache=True)
+def f_faulty(t, x, p):
+    """:func:`f` until ``t > 0.5``, then the fault ``p[3]`` selects: 0 raises, 1 divides by zero, 2 is NaN."""
+    out = np.empty(2)
+    out[0] = x[1]
+    out[1] = -p[0] * np.sin(x[0]) - p[1] * x[1]
+    if t > 0.5:
+        if p[3] == 0.0:
+            raise ValueError("a fault after t = 0.5")
+        if p[3] == 1.0:
+            out[1] = 1 // int(p[3] - 1.0)
+        if p[3] == 2.0:
+            out[1] = np.nan
+    return out
+
+
+@numba.njit(cache=True)
+def jac_f_faulty(t, x, p):
+    """``∂f/∂x`` of :func:`f_faulty`; NaN after ``t > 0.5`` when ``p[3] == 3``."""
+    out = np.empty((2, 2))
+    out[0, 0], out[0, 1] = 0.0, 1.0
+    out[1, 0], out[1, 1] = -p[0] * np.cos(x[0]), -p[1]
+    if t > 0.5 and p[3] == 3.0:
+        out[1, 0] = np.nan
+    return out
+
+
+@numba.njit(cache=True)
+def event_faulty(t, x, p):
+    """An event ``x1 − 10`` that raises after ``t > p[3]``."""
+    if t > p[3]:
+        raise RuntimeError("an event fault")
+    return x[0] - 10.0

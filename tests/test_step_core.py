@@ -4,6 +4,7 @@ Compiled and numpy loops agree, parameters are data, the compiled loop is cached
 bounded caches, and errors that name the cause.
 """
 
+import re
 import subprocess
 import sys
 import textwrap
@@ -245,6 +246,11 @@ def test_compiled_true_refuses_what_it_cannot_honour():
                     compiled=True)
     r = ns.simulate(system, [1.0, 0.0], (0.0, 1.0), h=1e-2, backend="lemke", backend_options={"max_pivots": 50})
     assert r.extras["loop"] == "numpy" and "backend='lemke'" in r.extras["loop_reason"] and r.backend == "lemke"
+    scalar = ns.LinearSystem([[0.0, 1.0], [-1.0, -0.1]], [[0.0], [-1.0]], [[0.0, 1.0]], ns.Sign())
+    with pytest.raises(ns.ProblemError, match="backend='lemke' with m = 1 needs compiled=False"):  # it ran closed form
+        ns.simulate(scalar, [1.0, 0.0], (0.0, 1.0), h=1e-2, backend="lemke", compiled=True)
+    assert ns.simulate(scalar, [1.0, 0.0], (0.0, 1.0), h=1e-2, backend="closed_form", compiled=True).backend == (
+        "closed_form (compiled)")
 
 
 def test_bad_model_functions_are_named_before_the_run():
@@ -310,6 +316,62 @@ def test_a_model_function_returning_nan_stops_the_run_naming_step_and_time(compi
     assert r.t[-1] == pytest.approx(1.0) and np.all(np.isfinite(r.x))
     with pytest.raises(ns.SolverError, match="NaN or inf"):
         ns.simulate(system, [1.0, 0.0], (0.0, 2.0), h=0.01, compiled=compiled)
+
+
+#: Fault kind of numba_models.f_faulty / jac_f_faulty → (status, how the message names it).
+FAULTS = {0: ("model_error", r"f\(t, x, p\) raised ValueError at t = 0\.51: a fault after t = 0\.5"),
+          1: ("model_error", r"f\(t, x, p\) raised ZeroDivisionError at t = 0\.51"),
+          2: ("nonfinite", r"f\(t, x, p\) returned NaN or inf at t = 0\.51"),
+          3: ("nonfinite", r"jac_f\(t, x, p\) returned NaN or inf at t = 0\.51")}
+
+
+@pytest.mark.parametrize("kind", sorted(FAULTS))
+@pytest.mark.parametrize("compiled", [None, False])
+def test_a_model_function_failing_mid_run_is_named_with_its_step_and_time(kind, compiled):
+    # the compiled loop said "a model function" (a NaN Jacobian: "singular"), and an exception raised inside it
+    # came out bare, whatever throw; both loops now name the function, the step and the time alike
+    system = ns.NonlinearSystem(numba_models.f_faulty, [[0.0], [-1.0]], numba_models.g, ns.Sign(),
+                                jac_f=numba_models.jac_f_faulty, args=[1.0, 0.1, 0.3, float(kind)])
+    r = ns.simulate(system, [1.0, 0.0], (0.0, 1.0), h=0.01, compiled=compiled, throw=False)
+    status, named = FAULTS[kind]
+    assert r.extras["loop"] == ("compiled" if compiled is None else "numpy")
+    assert r.status == status and re.search(named, r.message) and "step 50 " in r.message, r.message
+    assert r.n_steps == 50 and r.t[-1] == pytest.approx(0.5) and np.all(np.isfinite(r.x))
+    with pytest.raises(ns.ProblemError if status == "model_error" else ns.SolverError, match=named):
+        ns.simulate(system, [1.0, 0.0], (0.0, 1.0), h=0.01, compiled=compiled)
+
+
+def test_every_step_outcome_has_a_status_and_the_compiled_codes_are_its_values():
+    from nonsmooth.methods.timestepping import OUTCOMES
+
+    for outcome in core.StepOutcome:
+        assert getattr(core, outcome.name) == outcome.value and type(getattr(core, outcome.name)) is int
+    assert set(OUTCOMES) == set(core.StepOutcome) - {core.StepOutcome.OK, core.StepOutcome.EVENTS_PENDING}
+
+
+@pytest.mark.parametrize("compiled", [None, False])
+def test_both_loops_end_in_a_typed_outcome(compiled, monkeypatch):
+    from nonsmooth.methods import timestepping
+
+    seen, finish = [], timestepping._finish
+    monkeypatch.setattr(timestepping, "_finish", lambda system, run, rec, code, *rest: (
+        seen.append(code), finish(system, run, rec, code, *rest))[1])
+    for kind in (2, 4):  # NaN after t = 0.5; no fault
+        system = ns.NonlinearSystem(numba_models.f_faulty, [[0.0], [-1.0]], numba_models.g, ns.Sign(),
+                                    jac_f=numba_models.jac_f_faulty, args=[1.0, 0.1, 0.3, float(kind)])
+        ns.simulate(system, [1.0, 0.0], (0.0, 1.0), h=0.01, compiled=compiled, throw=False)
+    assert seen == [core.StepOutcome.NONFINITE_MODEL, core.StepOutcome.OK]
+    assert all(type(code) is core.StepOutcome for code in seen)
+
+
+@pytest.mark.parametrize("compiled", [None, False])
+def test_an_event_function_raising_mid_run_is_named_with_its_step(compiled):
+    r = ns.simulate(friction_oscillator(p=(1.0, 0.1, 0.3, 0.5)), [1.0, 0.0], (0.0, 1.0), h=0.01,
+                    events=[numba_models.event_faulty], compiled=compiled, throw=False)
+    assert r.extras["loop"] == ("compiled" if compiled is None else "numpy")
+    assert r.status == "model_error" and r.n_steps == 50, r.message
+    assert re.search(r"events\[0\] \(event_faulty\) raised at t = 0\.51 \(step 50\): RuntimeError: an event "
+                     r"fault", r.message), r.message
 
 
 @pytest.mark.parametrize("compiled", [True, False])

@@ -516,7 +516,7 @@ def _result(X, LAM, MODE, CODES, STEPS, SUMM, failures, grid, n, idx, save_times
         elif CODES[i] == core.OK:
             status[i], message[i] = RunStatus.SUCCESS, ""
         else:
-            st, what = OUTCOMES[int(CODES[i])]
+            st, what = OUTCOMES[core.StepOutcome(int(CODES[i]))]
             status[i] = st
             message[i] = f"step {int(STEPS[i])} (t = {float(grid.time(STEPS[i] + 1)):.6g}): {what}"
     success = np.array([s == RunStatus.SUCCESS for s in status], dtype=bool)

@@ -47,6 +47,7 @@ saved Watt step). :func:`run_batch` maps the loop over a range of the members of
 
 from __future__ import annotations
 
+import enum
 import functools
 import hashlib
 import inspect
@@ -94,19 +95,39 @@ EventState = namedtuple("EventState", "old new direction terminal count k which 
 
 COUNT_POS, COUNT_HAVE_MODE, COUNT_GUESS_HELD, COUNT_LEMKE = 0, 1, 2, 3
 
-#: Outcome codes of :func:`steps` (mapped to statuses by ``timestepping.OUTCOMES``). ``EVENTS_PENDING``: the
-#: step ``step - 1`` found a terminal event, or the event buffer is nearly full; the driver drains the buffer
-#: and, unless a terminal event ends the run, calls the loop again from ``step``.
-OK, NO_SOLUTION, RESIDUAL, SINGULAR, NEWTON, NONFINITE_STATE, NONFINITE_MODEL = 0, 1, 2, 3, 4, 5, 6
-NONFINITE_EVENT, EVENTS_PENDING = 7, 8
-#: Outcomes decided by the drivers, not by the compiled loop: a model function raised or returned a wrong
-#: shape (numpy loop), the wall-clock limit, the step cap.
-MODEL_ERROR, TIME_LIMIT, MAX_STEPS = 9, 10, 11
-#: A compiled model function returned an array of another shape than at the start (checked every call).
-MODEL_SHAPE = 12
-#: ``newton="once"``: the single linearisation's step does not satisfy the step equations
-#: (:func:`nonsmooth.methods.kernels.once_step_holds`).
-LINEARISATION = 13
+class StepOutcome(enum.IntEnum):
+    """How a step, or a call of a loop, ended: the one outcome type of every loop (compiled, numpy, batch).
+
+    Mapped to a run's :class:`~nonsmooth.results.RunStatus` and message by ``timestepping.OUTCOMES``.
+    The compiled code returns the plain ``int`` copies below (numba freezes a global ``int`` as a
+    constant); the Python drivers turn them back into members, ``StepOutcome(code)``.
+    """
+
+    OK = 0
+    NO_SOLUTION = 1
+    RESIDUAL = 2
+    SINGULAR = 3
+    NEWTON = 4
+    NONFINITE_STATE = 5
+    NONFINITE_MODEL = 6
+    NONFINITE_EVENT = 7
+    #: The step ``step - 1`` found a terminal event, or the event buffer is nearly full; the driver drains the
+    #: buffer and, unless a terminal event ends the run, calls the loop again from ``step``.
+    EVENTS_PENDING = 8
+    #: Decided by the drivers, not by the compiled loop: a model function raised (or returned a wrong shape in
+    #: the numpy loop), the wall-clock limit, the step cap.
+    MODEL_ERROR = 9
+    TIME_LIMIT = 10
+    MAX_STEPS = 11
+    #: A compiled model function returned an array of another shape than at the start (checked every call).
+    MODEL_SHAPE = 12
+    #: ``newton="once"``: the single linearisation's step does not satisfy the step equations
+    #: (:func:`nonsmooth.methods.kernels.once_step_holds`).
+    LINEARISATION = 13
+
+
+(OK, NO_SOLUTION, RESIDUAL, SINGULAR, NEWTON, NONFINITE_STATE, NONFINITE_MODEL, NONFINITE_EVENT, EVENTS_PENDING,
+ MODEL_ERROR, TIME_LIMIT, MAX_STEPS, MODEL_SHAPE, LINEARISATION) = (int(outcome) for outcome in StepOutcome)
 
 # Slots: bound per model by :func:`specialise` (placeholders here, never called as such).
 USER_F = USER_JAC_F = USER_G = USER_JAC_G = USER_GMAT = None

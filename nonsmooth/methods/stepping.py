@@ -21,11 +21,11 @@ from ..backends import get_backend
 from ..backends.enumeration import enumerate_solutions
 from ..errors import ProblemError
 from ..onestep import BoxVI
+from ..systems import call_signature
 from . import kernels
 from .compiled import (
     EVENTS_PENDING,
     LINEARISATION,
-    MODEL_ERROR,
     NEWTON,
     NO_SOLUTION,
     NONFINITE_EVENT,
@@ -34,7 +34,7 @@ from .compiled import (
     OK,
     RESIDUAL,
     SINGULAR,
-    TIME_LIMIT,
+    StepOutcome,
 )
 
 #: Distinct prepared problems kept per run (a time-dependent law gives a new one per bound value).
@@ -178,6 +178,8 @@ class NewtonProvider:
     """The Newton-linearised step of a nonlinear system at the iterate ``x^i`` (see compiled.newton_linearise)."""
 
     linear = False
+    #: Which function returned NaN or inf, when :meth:`linearise` returned ``NONFINITE_MODEL``.
+    fault = ""
 
     def __init__(self, system, m: int, theta: float):
         self.system, self.theta = system, theta
@@ -206,6 +208,10 @@ class NewtonProvider:
             J -= hk * sysm.jac_G_at(tk1, xi, lam)
         r = xi - x - hk * (self.theta * fx + explicit)
         if not all(np.all(np.isfinite(v)) for v in (r, J, gv, gx)):
+            named = [name for name, value in (("f", fx), ("g", gv), ("jac_f", Jf), ("jac_g", gx), ("G", Gx))
+                     if not np.all(np.isfinite(value))]
+            self.fault = (f"{named[0]}{call_signature(True, sysm.args)} returned NaN or inf at t = {tk1:.6g}"
+                          if named else "")
             return NONFINITE_MODEL, None, None, None, None, None
         try:
             sol = np.linalg.solve(J, np.column_stack([r, hk * Gx]))
@@ -245,8 +251,9 @@ class NewtonProvider:
 
 def run(provider, solver, tables, grid, theta, newton_tol, max_newton, rec, x, lam, mode, counters, *, events=None,
         k_end=None, deadline=None):
-    """Steps ``0 ≤ k < k_end`` (default: all) of the numpy loop; returns ``(code, step, message)``.
+    """Steps ``0 ≤ k < k_end`` (default: all) of the numpy loop; returns ``(outcome, step, message)``.
 
+    ``outcome`` is a :class:`~nonsmooth.methods.compiled.StepOutcome`.
     ``tables.chunks()`` streams the law bounds and the inputs (as for the compiled loop); ``x``, ``lam``,
     ``mode`` are updated in place; ``counters[1]`` says whether a mode is known. ``events``
     (``timestepping.StepEvents``) are checked after every step (code ``EVENTS_PENDING``: a terminal event
@@ -262,15 +269,15 @@ def run(provider, solver, tables, grid, theta, newton_tol, max_newton, rec, x, l
         rows = bounds_rows[0].shape[0]
         for k in range(k0, min(k1, k_end)):
             if deadline is not None and k % 64 == 0 and k > 0 and time.perf_counter() > deadline:
-                return TIME_LIMIT, k, ""
+                return StepOutcome.TIME_LIMIT, k, ""
             try:
                 code, msg = _step(provider, solver, grid, k, k0, rows, bounds_rows, input_rows, newton_tol,
                                   max_newton, rec, x, lam, mode, counters, events)
             except ProblemError as exc:
-                return MODEL_ERROR, k, exc
+                return StepOutcome.MODEL_ERROR, k, exc
             if code != OK:
-                return code, (k + 1 if code == EVENTS_PENDING else k), msg
-    return OK, k_end, ""
+                return StepOutcome(code), (k + 1 if code == EVENTS_PENDING else k), msg
+    return StepOutcome.OK, k_end, ""
 
 
 def _step(provider, solver, grid, k, k0, rows, bounds_rows, input_rows, newton_tol, max_newton, rec, x, lam, mode,
@@ -289,7 +296,7 @@ def _step(provider, solver, grid, k, k0, rows, bounds_rows, input_rows, newton_t
         with np.errstate(over="ignore", invalid="ignore"):
             code, x_free, H, W, q, key = provider.linearise(k, tk, tk1, hk, x, xi, lam_i, explicit, inputs)
         if code != OK:
-            return code, ""
+            return code, provider.fault if code == NONFINITE_MODEL else ""
         if not (np.all(np.isfinite(x_free)) and np.all(np.isfinite(q))):
             return NONFINITE_STATE, ""
         first = counters[1] == 0

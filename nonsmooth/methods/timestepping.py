@@ -64,34 +64,39 @@ from ..events import EventLog, crossed, evaluate, locate, normalise_events, valu
 from ..laws import Relay
 from ..onestep import DEFAULT_TOL, is_p_matrix, is_psd
 from ..results import RunStatus, SimulationResult
-from ..systems import LinearSystem, NonlinearSystem, call_signature, is_numba_function
+from ..systems import LinearSystem, NonlinearSystem, call, call_signature, is_numba_function
 from . import blocks, kernels, stepping
 from . import compiled as core
+from .compiled import StepOutcome
 from .lowlevel import fill
 
 NEWTON_MODES = ("full", "once")
 #: Steps per chunk of time-dependent tables (bounds, inputs).
 CHUNK = 4096
-#: Backends the compiled loop implements (m = 1: closed form; m > 1: previous mode, then Lemke).
-COMPILED_BACKENDS = ("auto", "closed_form", "lemke")
 
-#: Outcome code of a loop → (status, what happened).
+
+def compiled_backend(m: int) -> str:
+    """The backend the compiled loop solves ``m``-component steps with (m > 1: the previous mode, then Lemke)."""
+    return "closed_form" if m == 1 else "lemke"
+
+
+#: Outcome of a loop (:class:`~nonsmooth.methods.compiled.StepOutcome`) → (status, what happened).
 OUTCOMES = {
-    core.NO_SOLUTION: (RunStatus.STEP_FAILED, "the one-step problem has no solution (or the solver failed)"),
-    core.RESIDUAL: (RunStatus.STEP_FAILED, "the one-step solution's residual exceeds tol"),
-    core.SINGULAR: (RunStatus.NEWTON_FAILED, "the Newton matrix I − hθ∂f/∂x − h∂(Gλ)/∂x is singular"),
-    core.NEWTON: (RunStatus.NEWTON_FAILED, "Newton did not converge"),
-    core.NONFINITE_STATE: (RunStatus.NONFINITE, "the state became NaN or inf (the run diverged)"),
-    core.NONFINITE_MODEL: (RunStatus.NONFINITE, "a model function returned NaN or inf"),
-    core.NONFINITE_EVENT: (RunStatus.NONFINITE, "an event function returned NaN or inf"),
-    core.MODEL_ERROR: (RunStatus.MODEL_ERROR, "a model function failed"),
-    core.LINEARISATION: (RunStatus.NEWTON_FAILED, "newton='once': the step's single linearisation leaves a defect "
-                                                  "of the step equations above half the step (use newton='full' or "
-                                                  "a smaller h)"),
-    core.MODEL_SHAPE: (RunStatus.MODEL_ERROR, "a model function (f, jac_f, G, g or jac_g) returned an array of "
-                                              "another shape than at the start"),
-    core.TIME_LIMIT: (RunStatus.TIME_LIMIT, "the wall-clock limit time_limit was reached"),
-    core.MAX_STEPS: (RunStatus.MAX_STEPS, "the step cap max_steps was reached before t1"),
+    StepOutcome.NO_SOLUTION: (RunStatus.STEP_FAILED, "the one-step problem has no solution (or the solver failed)"),
+    StepOutcome.RESIDUAL: (RunStatus.STEP_FAILED, "the one-step solution's residual exceeds tol"),
+    StepOutcome.SINGULAR: (RunStatus.NEWTON_FAILED, "the Newton matrix I − hθ∂f/∂x − h∂(Gλ)/∂x is singular"),
+    StepOutcome.NEWTON: (RunStatus.NEWTON_FAILED, "Newton did not converge"),
+    StepOutcome.NONFINITE_STATE: (RunStatus.NONFINITE, "the state became NaN or inf (the run diverged)"),
+    StepOutcome.NONFINITE_MODEL: (RunStatus.NONFINITE, "a model function returned NaN or inf"),
+    StepOutcome.NONFINITE_EVENT: (RunStatus.NONFINITE, "an event function returned NaN or inf"),
+    StepOutcome.MODEL_ERROR: (RunStatus.MODEL_ERROR, "a model function failed"),
+    StepOutcome.LINEARISATION: (RunStatus.NEWTON_FAILED, "newton='once': the step's single linearisation leaves a "
+                                                         "defect of the step equations above half the step (use "
+                                                         "newton='full' or a smaller h)"),
+    StepOutcome.MODEL_SHAPE: (RunStatus.MODEL_ERROR, "a model function (f, jac_f, G, g or jac_g) returned an array "
+                                                     "of another shape than at the start"),
+    StepOutcome.TIME_LIMIT: (RunStatus.TIME_LIMIT, "the wall-clock limit time_limit was reached"),
+    StepOutcome.MAX_STEPS: (RunStatus.MAX_STEPS, "the step cap max_steps was reached before t1"),
 }
 #: Steps per call of the compiled loop when a wall-clock limit is set (the clock is read between calls).
 TIME_SLICE = 1 << 16
@@ -400,7 +405,7 @@ def choose_loop(system, m, monotone, backend, backend_options, compiled) -> tupl
         return False, "compiled=False; the default (compiled=None) runs the compiled loop"
     if not can:
         raise ProblemError(f"compiled=True is not possible here: {why}")
-    if backend not in COMPILED_BACKENDS or (backend == "closed_form" and m > 1):
+    if backend not in ("auto", compiled_backend(m)):
         raise ProblemError(f"compiled=True runs the built-in one-step solve (closed form for m = 1, previous mode "
                            f"then Lemke for m > 1); backend={backend!r} with m = {m} needs compiled=False")
     if backend_options:
@@ -643,11 +648,13 @@ def _give_back_work(make_work, n: int, m: int, work) -> None:
 
 
 def _run_compiled(system, run: "Prepared", x0, rec, events, deadline):
-    """The compiled loop of the prepared ``run`` over its chunks; returns ``(code, step, compile_time, stats, carry)``.
+    """The compiled loop of the prepared ``run`` over its chunks.
 
-    Calls are cut at ``k_end`` (the step cap), every :data:`TIME_SLICE` steps when a
-    ``deadline`` (``time.perf_counter`` value) is set, and resumed after the event
-    buffer has been drained.
+    Returns ``(code, step, compile_time, stats, carry, failure)``. Calls are cut at ``k_end`` (the step cap),
+    every :data:`TIME_SLICE` steps when a ``deadline`` (``time.perf_counter`` value) is set, and resumed after
+    the event buffer has been drained. An exception raised inside the loop by a model or event function
+    (numba's ``raise``, a ``ZeroDivisionError``) ends the run with code ``MODEL_ERROR`` and ``failure`` the
+    :class:`~nonsmooth.ProblemError` naming the function and step (:func:`raised_in_loop`).
     """
     t_c = time.perf_counter()
     m, k_end, opts, data, p, core_grid = run.m, run.k_end, run.opts, run.data, run.p, run.core_grid
@@ -660,8 +667,9 @@ def _run_compiled(system, run: "Prepared", x0, rec, events, deadline):
     record = rec.as_record()
     ev = events.state(x0.size) if events else run.no_events
     compile_time = None
-    code, step = core.OK, 0
+    code, step, failure = core.OK, 0, None
     summ = np.empty(0)
+    user_code = not system.is_linear or bool(events)  # user functions run inside the loop: they may raise
     for k0, k1, tab in tables.compiled_chunks():
         if k0 >= k_end:
             break
@@ -673,7 +681,15 @@ def _run_compiled(system, run: "Prepared", x0, rec, events, deadline):
             if compile_time is None:
                 compile_time = core.warm_up(loop, *args)
                 compile_time = time.perf_counter() - t_c + run.specialise_time if compile_time else 0.0
-            code, step = loop(*args)
+            start = tuple(a.copy() for a in (*carry, *(ev if events else ()))) if user_code else ()
+            try:
+                code, step = loop(*args)
+            except Exception as exc:
+                if not user_code:
+                    raise
+                step, failure = raised_in_loop(system, run, loop, args, start, exc)
+                code = core.MODEL_ERROR
+                break
             if code == core.EVENTS_PENDING:
                 if events.drain(ev):
                     break
@@ -690,31 +706,106 @@ def _run_compiled(system, run: "Prepared", x0, rec, events, deadline):
     rec.pos = int(carry.counters[core.COUNT_POS])
     stats = {"previous_mode_held": int(carry.counters[core.COUNT_GUESS_HELD]),
              "lemke_calls": int(carry.counters[core.COUNT_LEMKE])}
-    return code, int(step), compile_time or 0.0, stats, carry
+    return StepOutcome(code), int(step), compile_time or 0.0, stats, carry, failure
 
 
-def check_model(system, x0, t0):
-    """Call a compiled model's functions once from Python: shapes and finiteness, errors naming the function.
-
-    Run once per system object and number of states (``_MODEL_CHECKED``): the types and shapes a model's
-    functions return do not change with the state, and the loop reports a later shape or value fault itself.
-    """
-    n = x0.size
-    m = np.atleast_1d(system.g_at(t0, x0)).size
+def _model_outputs(system, t, x, m: int):
+    """``(name, shape it must have, its value or the exception it raised)`` of each model function at ``(t, x)``."""
+    n = x.size
     want = {"f": (n,), "g": (m,), "jac_f": (n, n), "jac_g": (m, n), "G": (n, m)}
     for slot, fn in _model_functions(system).items():
         name = slot.removeprefix("USER_").lower().replace("gmat", "G")
         try:
-            out = fn(t0, x0) if system.args is None else fn(t0, x0, system.args)
+            out = call(fn, t, x, system.args)
         except Exception as exc:
+            out = exc
+        yield name, want[name], out
+
+
+def check_model(system, x0, t0):
+    """Call a compiled model's functions once from Python: shapes and types, errors naming the function.
+
+    Run once per system object and number of states (``_MODEL_CHECKED``): the types and shapes a model's
+    functions return do not change with the state, and the loop reports a later shape or value fault itself
+    (:func:`model_fault` names the function then).
+    """
+    m = np.atleast_1d(system.g_at(t0, x0)).size
+    for name, shape, out in _model_outputs(system, t0, x0, m):
+        if isinstance(out, Exception):
             raise ProblemError(f"{name}{call_signature(True, system.args)} cannot be called at t = {t0:g}, x = x0 "
                                f"for the compiled loop: "
-                               f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from exc
+                               f"{type(out).__name__}: {str(out).splitlines()[0] if str(out) else ''}") from out
         kind = np.asarray(out).dtype.kind if isinstance(out, (np.ndarray, tuple)) else ""
-        if kind not in ("f", "i", "u") or not fill(out, np.empty(want[name])):
-            raise ProblemError(f"{name} must return a real array or tuple of shape {want[name]} for the compiled "
+        if kind not in ("f", "i", "u") or not fill(out, np.empty(shape)):
+            raise ProblemError(f"{name} must return a real array or tuple of shape {shape} for the compiled "
                                f"loop, got {type(out).__name__} of shape {np.shape(out)}"
                                + (f" and dtype {out.dtype}" if isinstance(out, np.ndarray) else ""))
+
+
+def model_fault(system, times, x, m: int) -> tuple[int, str]:
+    """``(code, message)`` naming the model function that misbehaves at ``x`` at one of ``times``; ``(OK, "")`` if none.
+
+    The compiled loop reports that *a* function raised, returned another shape or NaN (or, a NaN in a
+    Jacobian, that the Newton matrix is singular) at a step; called again from Python at the step's start
+    state — where its first Newton iterate evaluates them, at the step's end time (and its start time, for
+    θ < 1) — the functions say which one, as the numpy loop's messages do. Codes: ``MODEL_ERROR`` (raised),
+    ``MODEL_SHAPE``, ``NONFINITE_MODEL``.
+    """
+    sig = call_signature(True, system.args)
+    for t in times:
+        for name, shape, out in _model_outputs(system, t, x, m):
+            if isinstance(out, Exception):
+                return StepOutcome.MODEL_ERROR, f"{name}{sig} raised {type(out).__name__} at t = {t:.6g}: {out}"
+            value = np.empty(shape)
+            try:
+                fits = fill(out, value)
+            except (TypeError, ValueError):
+                fits = False
+            if not fits:
+                return StepOutcome.MODEL_SHAPE, f"{name}{sig} returned shape {np.shape(out)} at t = {t:.6g}, expected {shape}"
+            if not np.all(np.isfinite(value)):
+                return StepOutcome.NONFINITE_MODEL, f"{name}{sig} returned NaN or inf at t = {t:.6g}"
+    return StepOutcome.OK, ""
+
+
+def _replay_to_raise(loop, args, start) -> tuple[int, np.ndarray] | None:
+    """``(step, state before it)`` where the compiled loop's call ``args`` raised; ``None`` if the replay does not.
+
+    The call is replayed a step at a time from ``start`` (copies of the carry's arrays when it began, and of
+    the event buffer's when there are events): numba's exception says what was raised, not at which step.
+    """
+    a, b, core_grid, opts, data, p, tab, carry, record, summ, ev, *work = args
+    for dst, src in zip(tuple(carry) + tuple(ev), start):
+        dst[...] = src
+    for k in range(a, b):
+        try:
+            code, _ = loop(k, k + 1, core_grid, opts, data, p, _tail(tab, k - a), carry, record, summ, ev, *work)
+        except Exception:
+            return k, carry.x.copy()
+        if code not in (core.OK, core.EVENTS_PENDING):
+            return None
+    return None
+
+
+def raised_in_loop(system, run, loop, args, start, exc) -> tuple[int, ProblemError]:
+    """``(step, error)`` for an exception ``exc`` a model or event function raised inside the compiled loop."""
+    found = _replay_to_raise(loop, args, start)
+    if found is None:
+        return args[0], ProblemError(f"a model or event function raised {type(exc).__name__} inside the compiled "
+                                     f"loop between t = {float(run.grid.time(args[0])):.6g} and "
+                                     f"{float(run.grid.time(args[1])):.6g}: {exc}")
+    k, x = found
+    code, message = model_fault(system, (float(run.grid.time(k + 1)), float(run.grid.time(k))), x, run.m)
+    if code != core.MODEL_ERROR:  # not at the step's first iterate: an event function at its end, perhaps
+        for spec in run.specs:
+            try:
+                value_of(spec, float(run.grid.time(k + 1)), x, system.args, f" (step {k})")
+            except ProblemError as named:
+                return k, named
+        message = (f"a model or event function raised {type(exc).__name__} inside the compiled loop at step {k} "
+                   f"(t = {float(run.grid.time(k + 1)):.6g}), at a Newton iterate or an event: {exc} "
+                   "(compiled=False runs the numpy loop, whose error names the function)")
+    return k, ProblemError(message)
 
 
 # -- entry point ----------------------------------------------------------------------------------------
@@ -840,10 +931,13 @@ def simulate_timestepping(
     extras: dict = {"h": run.h, "theta": theta, "loop": "compiled" if use_compiled else "numpy"}
     failure = None
     if use_compiled:
-        code, step, compile_time, stats, carry = _run_compiled(system, run, x0, rec, step_events, deadline)
+        code, step, compile_time, stats, carry, failure = _run_compiled(system, run, x0, rec, step_events, deadline)
         x_end, lam_end, mode_end = carry.x, carry.lam, carry.mode
-        msg = ""
-        backend_name = "closed_form (compiled)" if m == 1 else "lemke (compiled)"
+        msg = str(failure) if failure is not None else ""
+        if code in (core.MODEL_SHAPE, core.NONFINITE_MODEL, core.SINGULAR) and not system.is_linear:
+            found, msg = model_fault(system, (float(grid.time(step + 1)), float(grid.time(step))), carry.x, m)
+            code = found if found in (core.MODEL_SHAPE, core.NONFINITE_MODEL) else code  # a NaN Jacobian: not singular
+        backend_name = f"{compiled_backend(m)} (compiled)"
         extras["compile_time"] = compile_time
         if m > 1:
             extras.update(stats)
@@ -879,7 +973,7 @@ def _finish(system, run, rec, code, step, msg, failure, wall, extras, backend_na
     max_newton, throw, save_times = run.max_newton, run.throw, run.save_times
     wall = time.perf_counter() - wall
     if code == core.OK and k_end < grid.n_steps:
-        code, step = core.MAX_STEPS, k_end
+        code, step = StepOutcome.MAX_STEPS, k_end
 
     terminated = code == core.EVENTS_PENDING
     success = code == core.OK or terminated
