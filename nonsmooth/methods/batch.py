@@ -428,17 +428,19 @@ def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: f
     CODES, STEPS = np.zeros(N, dtype=np.int64), np.zeros(N, dtype=np.int64)
     SETTLED = np.full(N, np.nan)
     settle = (float(settle_tol or 0.0), float(settle_from), int(settle_every))
+    carries = core.Carry(X, LAM, MODE, COUNTERS)  # the members' arrays stacked: the kernels' named arguments
+    recs = core.Record(idx, OX, OLAM, OY, OMODE, ORES, OITER, ONEWT, OAMB)
+    ends = core.Ends(CODES, STEPS, SETTLED)
     if USE_LOCKSTEP and lockstep.eligible("lti_scalar" if first.is_linear and m == 1 else "", timed_bounds, tabs):
         # blocks of members stepped together (the same arithmetic per member), sharing one set of matrices or not
         kernel = lockstep.kernel(n, shared=datas.P.shape[0] == 1 and tabs.lb.shape[0] == 1)
         align = lockstep.BLOCK  # the kernel's block: ranges of whole blocks
-        args = (core_grid, opts, datas, tabs, X, LAM, MODE, COUNTERS, SUMM, idx, OX, OLAM, OY, OMODE, ORES, OITER,
-                ONEWT, OAMB, CODES, STEPS, settle, SETTLED)
+        args = (core_grid, opts, datas, tabs, carries, SUMM, recs, ends, settle)
     else:
         kernel = spec.batch
         align = 1
-        args = (core_grid, opts, datas, P, tabs, timed_bounds, CHUNK, X, LAM, MODE, COUNTERS, SUMM, idx, OX, OLAM,
-                OY, OMODE, ORES, OITER, ONEWT, OAMB, CODES, STEPS, core.no_events(n), settle, SETTLED)
+        args = (core_grid, opts, datas, P, tabs, timed_bounds, CHUNK, carries, SUMM, recs, ends, core.no_events(n),
+                settle)
     compile_time += core.warm_up(kernel, 0, 0, *args)
     _run_on_threads(kernel, args, N, workers, align)
     wall = time.perf_counter() - wall

@@ -92,6 +92,9 @@ NonlinearData = namedtuple("NonlinearData", "G D sign")
 #: entries of step index ``k``, event index ``which``, values ``g0 → g1`` and the states ``xk → xk1`` that
 #: bracket them (``(cap, n)``), which the driver locates on the step's interpolant. ``E = 0``: no events.
 EventState = namedtuple("EventState", "old new direction terminal count k which g0 g1 xk xk1")
+#: How each member of a batch ended: its outcome code, the step it stopped at, the time it settled (NaN: not).
+#: The batch kernels take their members' :data:`Carry` and :data:`Record` stacked on a leading member axis.
+Ends = namedtuple("Ends", "codes steps settled")
 
 COUNT_POS, COUNT_HAVE_MODE, COUNT_GUESS_HELD, COUNT_LEMKE = 0, 1, 2, 3
 
@@ -975,14 +978,14 @@ def tables_from(tab, offset):
     return Tables(lb[ob:], ub[ob:], slb[ob:], sub[ob:], a[oa:], e[oa:])
 
 
-def run_batch(lo, hi, grid, opts, datas, P, tabs, timed_bounds, chunk, X, LAM, MODE, COUNTERS, SUMM, rec_idx, OX,
-              OLAM, OY, OMODE, ORES, OITER, ONEWT, OAMB, CODES, STEPS, ev, settle, SETTLED):
+def run_batch(lo, hi, grid, opts, datas, P, tabs, timed_bounds, chunk, carries, SUMM, recs, ends, ev, settle):
     """The step loop for the members ``lo ≤ i < hi``: each its own state, parameters, tables and records.
 
-    Compiled ``nogil``: :func:`nonsmooth.methods.batch.simulate_batch` runs ranges of members on threads
-    (one compiled function, no ``prange``: numba's parallel lowering made every batch's first compile
-    re-optimise the whole loop twice more). ``ev`` is :func:`no_events` (members have no user events;
-    shared, never written).
+    ``carries`` (:data:`Carry`), ``recs`` (:data:`Record`) and ``ends`` (:data:`Ends`) hold the members' arrays
+    stacked on a leading axis, as ``P`` (parameters) and ``SUMM`` (summaries) do. Compiled ``nogil``:
+    :func:`nonsmooth.methods.batch.simulate_batch` runs ranges of members on threads (one compiled function,
+    no ``prange``: numba's parallel lowering made every batch's first compile re-optimise the whole loop twice
+    more). ``ev`` is :func:`no_events` (members have no user events; shared, never written).
 
     ``tabs`` holds the members' tables stacked on a leading axis (length 1 when shared). With
     ``timed_bounds`` the law's numba bounds are tabulated per member, ``chunk`` steps at a time, with
@@ -991,15 +994,15 @@ def run_batch(lo, hi, grid, opts, datas, P, tabs, timed_bounds, chunk, X, LAM, M
 
     ``settle = (tol, t_from, every)``: with ``tol > 0`` a member stops at the end of a segment of
     ``every`` steps that started at ``t ≥ t_from`` and over which its state moved by at most
-    ``tol (1 + ‖x‖∞)`` (max norm); ``SETTLED[i]`` is then that time (left NaN otherwise).
+    ``tol (1 + ‖x‖∞)`` (max norm); ``ends.settled[i]`` is then that time (left NaN otherwise).
     """
     # Borrowed (lowlevel.borrowed): the threads share datas, tabs and P, and counting references to them from
     # every core would make the cores fight over the cache lines of the counts.
-    (datas, P, tabs, X, LAM, MODE, COUNTERS, SUMM, rec_idx, OX, OLAM, OY, OMODE, ORES, OITER, ONEWT, OAMB, CODES,
-     STEPS, ev, SETTLED) = (borrowed(datas), borrowed(P), borrowed(tabs), borrowed(X), borrowed(LAM), borrowed(MODE),
-                            borrowed(COUNTERS), borrowed(SUMM), borrowed(rec_idx), borrowed(OX), borrowed(OLAM),
-                            borrowed(OY), borrowed(OMODE), borrowed(ORES), borrowed(OITER), borrowed(ONEWT),
-                            borrowed(OAMB), borrowed(CODES), borrowed(STEPS), borrowed(ev), borrowed(SETTLED))
+    datas, P, tabs, carries, SUMM, recs, ends, ev = (borrowed(datas), borrowed(P), borrowed(tabs), borrowed(carries),
+                                                     borrowed(SUMM), borrowed(recs), borrowed(ends), borrowed(ev))
+    X, LAM, MODE, COUNTERS = carries
+    rec_idx, OX, OLAM, OY, OMODE, ORES, OITER, ONEWT, OAMB = recs
+    CODES, STEPS, SETTLED = ends
     n = X.shape[1]
     m = LAM.shape[1]
     t0, h, t1, n_steps = grid

@@ -133,30 +133,24 @@ def eligible(kind: str, timed_bounds: bool, tabs: core.Tables, has_events: bool 
             and tabs.a.shape[1] == 0 and tabs.e.shape[1] == 0)
 
 
-def run(lo, hi, grid, opts, datas, tabs, X, LAM, MODE, COUNTERS, SUMM, rec_idx, OX, OLAM, OY, OMODE, ORES, OITER,
-        ONEWT, OAMB, CODES, STEPS, settle, SETTLED):
+def run(lo, hi, grid, opts, datas, tabs, carries, SUMM, recs, ends, settle):
     """The members ``lo ≤ i < hi`` of an eligible batch, in blocks of :data:`LANES` members.
 
     The arguments are :func:`~nonsmooth.methods.compiled.run_batch`'s without the parameters, the
     bounds tabulator and the events, which an eligible batch does not use; compiled ``nogil`` like it,
     for the threads of :func:`~nonsmooth.methods.batch.simulate_batch`. Every member starts at the
-    same saved position ``COUNTERS[:, COUNT_POS]`` (the members share ``rec_idx``), as
+    same saved position ``carries.counters[:, COUNT_POS]`` (the members share ``recs.idx``), as
     :func:`~nonsmooth.methods.batch.simulate_batch` sets them.
     """
     # Borrowed: the threads share datas and tabs, and counting references to them from every core would make
     # the cores fight over the cache lines of the counts.
-    (datas, tabs, X, LAM, MODE, COUNTERS, SUMM, rec_idx, OX, OLAM, OY, OMODE, ORES, OITER, ONEWT, OAMB, CODES, STEPS,
-     SETTLED) = (borrowed(datas), borrowed(tabs), borrowed(X), borrowed(LAM), borrowed(MODE), borrowed(COUNTERS),
-                 borrowed(SUMM), borrowed(rec_idx), borrowed(OX), borrowed(OLAM), borrowed(OY), borrowed(OMODE),
-                 borrowed(ORES), borrowed(OITER), borrowed(ONEWT), borrowed(OAMB), borrowed(CODES), borrowed(STEPS),
-                 borrowed(SETTLED))
+    datas, tabs, carries, SUMM, recs, ends = (borrowed(datas), borrowed(tabs), borrowed(carries), borrowed(SUMM),
+                                              borrowed(recs), borrowed(ends))
     for start in range(lo, hi, LANES):
-        RUN_BLOCK(start, min(hi, start + LANES) - start, grid, opts, datas, tabs, X, LAM, MODE, COUNTERS, SUMM,
-                  rec_idx, OX, OLAM, OY, OMODE, ORES, OITER, ONEWT, OAMB, CODES, STEPS, settle, SETTLED)
+        RUN_BLOCK(start, min(hi, start + LANES) - start, grid, opts, datas, tabs, carries, SUMM, recs, ends, settle)
 
 
-def run_block(start, count, grid, opts, datas, tabs, X, LAM, MODE, COUNTERS, SUMM, rec_idx, OX, OLAM, OY, OMODE,
-              ORES, OITER, ONEWT, OAMB, CODES, STEPS, settle, SETTLED):
+def run_block(start, count, grid, opts, datas, tabs, carries, SUMM, recs, ends, settle):
     """The members ``start ≤ i < start + count`` in lockstep: each step taken by every member still running.
 
     Lane ``b`` is member ``start + b``; its data and state are the row ``lane[b]`` (columns :data:`COL`),
@@ -172,6 +166,9 @@ def run_block(start, count, grid, opts, datas, tabs, X, LAM, MODE, COUNTERS, SUM
     The last step's matrices (of a shortened last step) take the place of the main ones where that step
     uses them. A lane stops (:func:`leave`) where the per-member loop returns.
     """
+    X, LAM, MODE, COUNTERS = carries
+    rec_idx, OX, OLAM, OY, OMODE, ORES, OITER, ONEWT, OAMB = recs
+    CODES, STEPS, SETTLED = ends
     n, L, c = NSTATE, LANES, COL
     tol, scale = opts.tol, opts.scale
     t0, h, t1, n_steps = grid

@@ -762,7 +762,8 @@ def model_fault(system, times, x, m: int) -> tuple[int, str]:
             except (TypeError, ValueError):
                 fits = False
             if not fits:
-                return StepOutcome.MODEL_SHAPE, f"{name}{sig} returned shape {np.shape(out)} at t = {t:.6g}, expected {shape}"
+                return (StepOutcome.MODEL_SHAPE,
+                        f"{name}{sig} returned shape {np.shape(out)} at t = {t:.6g}, expected {shape}")
             if not np.all(np.isfinite(value)):
                 return StepOutcome.NONFINITE_MODEL, f"{name}{sig} returned NaN or inf at t = {t:.6g}"
     return StepOutcome.OK, ""
