@@ -92,6 +92,27 @@ def test_a_failing_member_marks_only_itself():
     assert bad.success.tolist() == [True, False] and "gamma0" in bad.message[1]
 
 
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_member_whose_function_raises_or_returns_nan_is_named_and_the_others_run(workers):
+    # an exception inside the batch kernel ended the whole batch with numba's bare exception, and a NaN
+    # Jacobian was "singular": now each member's message names the function, step and time as simulate's does
+    system = ns.NonlinearSystem(numba_models.f_faulty, [[0.0], [-1.0]], numba_models.g, ns.Sign(),
+                                jac_f=numba_models.jac_f_faulty, args=[1.0, 0.1, 0.3, 4.0])
+    kinds = [4.0, 0.0, 4.0, 1.0, 2.0, 3.0, 4.0]  # numba_models.f_faulty: 0 raises, 1 divides by zero, 2 and 3 NaN
+    batch = ns.simulate_batch(system, [1.0, 0.0], (0.0, 1.0), h=0.01, params=[[1.0, 0.1, 0.3, k] for k in kinds],
+                              workers=workers)
+    expected = {1: ("model_error", "f(t, x, p) raised ValueError at t = 0.51: a fault after t = 0.5"),
+                3: ("model_error", "f(t, x, p) raised ZeroDivisionError at t = 0.51"),
+                4: ("nonfinite", "f(t, x, p) returned NaN or inf at t = 0.51"),
+                5: ("nonfinite", "jac_f(t, x, p) returned NaN or inf at t = 0.51")}
+    for i, (status, named) in expected.items():
+        assert batch.status[i] == status and named in batch.message[i] and batch.message[i].startswith("step 50 ")
+        assert batch.n_steps[i] == 50
+    alone = ns.simulate(system, [1.0, 0.0], (0.0, 1.0), h=0.01)
+    for i in (0, 2, 6):
+        member_matches(batch, i, alone, 0.0)
+
+
 def test_bad_input_is_refused_before_any_work():
     with pytest.raises(ns.ProblemError, match="x0 has 3 rows but params have N = 2"):
         ns.simulate_batch("drill", x0=np.zeros((3, 3)), params={"gamma1": [0.1, 0.2]})

@@ -46,7 +46,9 @@ from .timestepping import (
     check_model,
     choose_loop,
     interpolate,
+    model_fault,
     save_indices,
+    simulate_timestepping,
     specialised_for,
     step_data,
     step_options,
@@ -425,7 +427,7 @@ def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: f
     if S and idx[0] == 0:
         OX[:, 0] = X0
         COUNTERS[:, core.COUNT_POS] = 1
-    CODES, STEPS = np.zeros(N, dtype=np.int64), np.zeros(N, dtype=np.int64)
+    CODES, STEPS = np.full(N, UNRUN, dtype=np.int64), np.zeros(N, dtype=np.int64)
     SETTLED = np.full(N, np.nan)
     settle = (float(settle_tol or 0.0), float(settle_from), int(settle_every))
     carries = core.Carry(X, LAM, MODE, COUNTERS)  # the members' arrays stacked: the kernels' named arguments
@@ -442,10 +444,24 @@ def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: f
         args = (core_grid, opts, datas, P, tabs, timed_bounds, CHUNK, carries, SUMM, recs, ends, core.no_events(n),
                 settle)
     compile_time += core.warm_up(kernel, 0, 0, *args)
-    _run_on_threads(kernel, args, N, workers, align)
+    raised = _run_on_threads(kernel, args, N, workers, align, CODES if not first.is_linear else None)
+    for i, exc in sorted(raised.items()):  # the member alone names the function, the step and the time
+        alone = simulate_timestepping(systems[i], X0[i], t_span, h=h, theta=theta, tol=tol, scale=scale,
+                                      newton=newton, newton_tol=newton_tol, max_newton=max_newton,
+                                      save_every=grid.n_steps, throw=False)
+        named = alone.status == RunStatus.MODEL_ERROR
+        failures[i] = alone.message if named else (f"a model function raised {type(exc).__name__} inside the "
+                                                   f"batch kernel: {exc}")
+        STEPS[i] = alone.n_steps if named else 0
+    details = {}  # as simulate does: the function that returned another shape or NaN, called again from Python
+    for i in ([] if first.is_linear else np.flatnonzero(np.isin(CODES, (core.MODEL_SHAPE, core.NONFINITE_MODEL,
+                                                                        core.SINGULAR)))):
+        k = int(STEPS[i])
+        found, details[i] = model_fault(systems[i], (float(grid.time(k + 1)), float(grid.time(k))), X[i], m)
+        CODES[i] = found if found in (core.MODEL_SHAPE, core.NONFINITE_MODEL) else CODES[i]
     wall = time.perf_counter() - wall
-    return _result(X, LAM, MODE, CODES, STEPS, SUMM, failures, grid, n, idx, save_times, OX, OLAM, OY, OMODE, ORES,
-                   OITER, ONEWT, OAMB, columns, wall, compile_time, name, X0, SETTLED)
+    return _result(X, LAM, MODE, CODES, STEPS, SUMM, failures, details, grid, n, idx, save_times, OX, OLAM, OY, OMODE,
+                   ORES, OITER, ONEWT, OAMB, columns, wall, compile_time, name, X0, SETTLED)
 
 
 #: Largest total size (bytes) of per-member tables of Python-callable time-dependent bounds or inputs.
@@ -489,26 +505,53 @@ def _member_tables(systems, m, grid, timed_bounds):
 RANGES_PER_THREAD = 8
 
 
-def _run_on_threads(kernel, args, N, workers, align):
+#: ``CODES`` of a member the kernel has not finished (it sets each member's code when the member ends).
+UNRUN = -1
+
+
+def _run_on_threads(kernel, args, N, workers, align, codes=None) -> dict:
     """``kernel(lo, hi, *args)`` over the members ``0 ≤ i < N`` on ``workers`` threads (default: the cores).
 
     The kernel is compiled ``nogil``: each thread runs machine code on its own range of members while the
     others do. The ranges are multiples of ``align`` members (the lockstep kernel's block) and are taken by
     the threads as they become free. ``workers=1`` (or one range) runs on the calling thread.
+
+    With ``codes`` (the members' outcome codes, :data:`UNRUN` before the run; only for kernels that call a
+    model's functions) an exception raised inside the kernel is a member's failure, not the batch's: the
+    first unfinished member of the range is the one whose function raised, and the range resumes after it.
+    Returns ``{member: exception}``.
     """
     workers = numba.config.NUMBA_NUM_THREADS if workers is None else workers  # its default: every core
     size = max(align, -(-N // (workers * RANGES_PER_THREAD * align)) * align)
     ranges = [(lo, min(N, lo + size)) for lo in range(0, N, size)]
+    raised: dict = {}
+
+    def run_range(lo, hi):
+        while lo < hi:
+            try:
+                kernel(lo, hi, *args)
+                return
+            except Exception as exc:
+                unfinished = np.flatnonzero(codes[lo:hi] == UNRUN) if codes is not None else ()
+                if not len(unfinished):
+                    raise
+                i = lo + int(unfinished[0])
+                raised[i] = exc  # one key per member: threads never share a member
+                codes[i] = core.MODEL_ERROR
+                lo = i + 1
+
     if workers == 1 or len(ranges) == 1:
-        kernel(0, N, *args)
-        return
+        run_range(0, N)
+        return raised
     with ThreadPoolExecutor(max_workers=min(workers, len(ranges))) as pool:
-        for future in [pool.submit(kernel, lo, hi, *args) for lo, hi in ranges]:
+        for future in [pool.submit(run_range, lo, hi) for lo, hi in ranges]:
             future.result()
+    return raised
 
 
-def _result(X, LAM, MODE, CODES, STEPS, SUMM, failures, grid, n, idx, save_times, OX, OLAM, OY, OMODE, ORES, OITER,
-            ONEWT, OAMB, columns, wall, compile_time, name, X0, SETTLED) -> BatchResult:
+def _result(X, LAM, MODE, CODES, STEPS, SUMM, failures, details, grid, n, idx, save_times, OX, OLAM, OY, OMODE, ORES,
+            OITER, ONEWT, OAMB, columns, wall, compile_time, name, X0, SETTLED) -> BatchResult:
+    """The batch's result; ``failures``: member → message (model errors); ``details``: member → its message's detail."""
     N = X.shape[0]
     status = np.empty(N, dtype=object)
     message = np.empty(N, dtype=object)
@@ -520,7 +563,8 @@ def _result(X, LAM, MODE, CODES, STEPS, SUMM, failures, grid, n, idx, save_times
         else:
             st, what = OUTCOMES[core.StepOutcome(int(CODES[i]))]
             status[i] = st
-            message[i] = f"step {int(STEPS[i])} (t = {float(grid.time(STEPS[i] + 1)):.6g}): {what}"
+            message[i] = f"step {int(STEPS[i])} (t = {float(grid.time(STEPS[i] + 1)):.6g}): {what}" + (
+                f" ({details[i]})" if details.get(i) else "")
     success = np.array([s == RunStatus.SUCCESS for s in status], dtype=bool)
     steps = np.maximum(SUMM[:, core.SUMM_STEPS], 1.0)
     t = x = None

@@ -742,7 +742,7 @@ def check_model(system, x0, t0):
                                + (f" and dtype {out.dtype}" if isinstance(out, np.ndarray) else ""))
 
 
-def model_fault(system, times, x, m: int) -> tuple[int, str]:
+def model_fault(system, times, x, m: int) -> tuple[StepOutcome, str]:
     """``(code, message)`` naming the model function that misbehaves at ``x`` at one of ``times``; ``(OK, "")`` if none.
 
     The compiled loop reports that *a* function raised, returned another shape or NaN (or, a NaN in a
