@@ -46,7 +46,7 @@ from .timestepping import (
     check_model,
     choose_loop,
     interpolate,
-    model_fault,
+    named_fault,
     save_indices,
     simulate_timestepping,
     specialised_for,
@@ -454,11 +454,10 @@ def simulate_batch(system_or_problem, x0=None, t_span=None, *, params=None, h: f
                                                    f"batch kernel: {exc}")
         STEPS[i] = alone.n_steps if named else 0
     details = {}  # as simulate does: the function that returned another shape or NaN, called again from Python
-    for i in ([] if first.is_linear else np.flatnonzero(np.isin(CODES, (core.MODEL_SHAPE, core.NONFINITE_MODEL,
-                                                                        core.SINGULAR)))):
-        k = int(STEPS[i])
-        found, details[i] = model_fault(systems[i], (float(grid.time(k + 1)), float(grid.time(k))), X[i], m)
-        CODES[i] = found if found in (core.MODEL_SHAPE, core.NONFINITE_MODEL) else CODES[i]
+    for i in np.flatnonzero(CODES != core.OK):
+        if i not in failures:
+            code = core.StepOutcome(int(CODES[i]))
+            CODES[i], details[i] = named_fault(systems[i], grid, code, int(STEPS[i]), X[i], m)
     wall = time.perf_counter() - wall
     return _result(X, LAM, MODE, CODES, STEPS, SUMM, failures, details, grid, n, idx, save_times, OX, OLAM, OY, OMODE,
                    ORES, OITER, ONEWT, OAMB, columns, wall, compile_time, name, X0, SETTLED)

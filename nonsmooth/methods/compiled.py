@@ -1195,8 +1195,7 @@ def specialise(kind: str, user: dict, *, has_args: bool = False, constant_G: boo
     g.update(fns)
     g.update(HAS_ARGS=has_args, CONSTANT_G=constant_G, LINEAR=kind != "nonlinear", SCALAR_STEP=scalar,
              HAS_EVENTS=len(events) > 0, N_FIXED=int(dims[0]), N_FIXED_2=2 * int(dims[0]), M_FIXED=int(dims[1]),
-             M_FIXED_1=int(dims[1]) + 1,
-             CHECK_ONCE=check_once, LLVM_OPT=1 if kind == "lti" else None,
+             M_FIXED_1=int(dims[1]) + 1, CHECK_ONCE=check_once, LLVM_OPT=1 if kind == "lti" else None,
              STACK_WORK=kind != "lti_scalar" and 0 < min(dims) and max(dims) <= STACK_WORK_MAX,
              WORK_ARGUMENT=kind != "lti_scalar")
     if kind == "lti_scalar":

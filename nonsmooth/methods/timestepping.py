@@ -681,7 +681,7 @@ def _run_compiled(system, run: "Prepared", x0, rec, events, deadline):
             if compile_time is None:
                 compile_time = core.warm_up(loop, *args)
                 compile_time = time.perf_counter() - t_c + run.specialise_time if compile_time else 0.0
-            start = tuple(a.copy() for a in (*carry, *(ev if events else ()))) if user_code else ()
+            start = tuple(arr.copy() for arr in (*carry, *(ev if events else ()))) if user_code else ()
             try:
                 code, step = loop(*args)
             except Exception as exc:
@@ -769,6 +769,29 @@ def model_fault(system, times, x, m: int) -> tuple[StepOutcome, str]:
     return StepOutcome.OK, ""
 
 
+#: Outcomes of the compiled loop that :func:`named_fault` looks into: "a model function", or the singular
+#: Newton matrix that a NaN in a Jacobian gives.
+_FAULTS_TO_NAME = (StepOutcome.MODEL_SHAPE, StepOutcome.NONFINITE_MODEL, StepOutcome.SINGULAR)
+
+
+def _step_fault(system, grid: Grid, k: int, x, m: int) -> tuple[StepOutcome, str]:
+    """:func:`model_fault` at step ``k``'s start state ``x``: at its end time, then its start time."""
+    return model_fault(system, (float(grid.time(k + 1)), float(grid.time(k))), x, m)
+
+
+def named_fault(system, grid: Grid, code, k: int, x, m: int) -> tuple[StepOutcome, str]:
+    """``(outcome, detail)`` of a compiled loop that ended with ``code`` at step ``k`` from the state ``x``.
+
+    A nonlinear model's shape or NaN fault, and a singular Newton matrix, are looked into (:func:`model_fault`):
+    the detail names the function, and a NaN Jacobian's "singular" becomes ``NONFINITE_MODEL``, as the numpy
+    loop reports it. Any other outcome is returned as it is, with no detail. (simulate and simulate_batch.)
+    """
+    if system.is_linear or code not in _FAULTS_TO_NAME:
+        return code, ""
+    found, detail = _step_fault(system, grid, k, x, m)
+    return (found if found in (StepOutcome.MODEL_SHAPE, StepOutcome.NONFINITE_MODEL) else code), detail
+
+
 def _replay_to_raise(loop, args, start) -> tuple[int, np.ndarray] | None:
     """``(step, state before it)`` where the compiled loop's call ``args`` raised; ``None`` if the replay does not.
 
@@ -796,7 +819,7 @@ def raised_in_loop(system, run, loop, args, start, exc) -> tuple[int, ProblemErr
                                      f"loop between t = {float(run.grid.time(args[0])):.6g} and "
                                      f"{float(run.grid.time(args[1])):.6g}: {exc}")
     k, x = found
-    code, message = model_fault(system, (float(run.grid.time(k + 1)), float(run.grid.time(k))), x, run.m)
+    code, message = _step_fault(system, run.grid, k, x, run.m)
     if code != core.MODEL_ERROR:  # not at the step's first iterate: an event function at its end, perhaps
         for spec in run.specs:
             try:
@@ -934,10 +957,8 @@ def simulate_timestepping(
     if use_compiled:
         code, step, compile_time, stats, carry, failure = _run_compiled(system, run, x0, rec, step_events, deadline)
         x_end, lam_end, mode_end = carry.x, carry.lam, carry.mode
-        msg = str(failure) if failure is not None else ""
-        if code in (core.MODEL_SHAPE, core.NONFINITE_MODEL, core.SINGULAR) and not system.is_linear:
-            found, msg = model_fault(system, (float(grid.time(step + 1)), float(grid.time(step))), carry.x, m)
-            code = found if found in (core.MODEL_SHAPE, core.NONFINITE_MODEL) else code  # a NaN Jacobian: not singular
+        code, msg = named_fault(system, grid, code, step, carry.x, m)
+        msg = str(failure) if failure is not None else msg
         backend_name = f"{compiled_backend(m)} (compiled)"
         extras["compile_time"] = compile_time
         if m > 1:
